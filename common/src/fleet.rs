@@ -1,0 +1,222 @@
+//! The static fleet description: who watches which target at which level,
+//! and who relays to whom.
+//!
+//! Until a plan arrives over MAVLink, routing is static: a fleet TOML lists
+//! every UAV's id, the address its relay listener binds, its next hop (the
+//! edge or another UAV), its role and, for watchers, target, scenario and
+//! compression level. The edge and every agent read the same file; validation
+//! checks that the next hops form a tree rooted at the edge, which is the
+//! shape the paper's planners produce.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{FieldError, Validate};
+use crate::level::CompressionLevel;
+
+/// `fleet.toml`.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fleet {
+    /// Task deadline Δ in milliseconds (paper testbed: 100–500 ms).
+    pub deadline_ms: u64,
+    pub edge: EdgeEntry,
+    #[serde(rename = "uav")]
+    pub uavs: Vec<UavEntry>,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EdgeEntry {
+    /// Where the edge's task listener is reached (`host:port`).
+    pub data_addr: String,
+}
+
+/// Where a UAV sends its tasks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum NextHop {
+    /// Another UAV, by id.
+    Uav(u32),
+    /// The edge server σ (written `"edge"`).
+    #[serde(with = "edge_str")]
+    Edge,
+}
+
+mod edge_str {
+    use serde::{Deserialize, Deserializer, Serializer, de::Error};
+
+    pub fn serialize<S: Serializer>(s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str("edge")
+    }
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<(), D::Error> {
+        let s = String::deserialize(d)?;
+        if s == "edge" {
+            Ok(())
+        } else {
+            Err(D::Error::custom(format!("expected \"edge\" or a UAV id, got {s:?}")))
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Watches a target and generates tasks (and relays any children).
+    Watch,
+    /// Only relays its children's tasks.
+    Relay,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct UavEntry {
+    pub id: u32,
+    /// Address this UAV's relay listener binds (`host:port`; port 0 = any).
+    pub data_addr: String,
+    pub next_hop: NextHop,
+    pub role: Role,
+    #[serde(default)]
+    pub target: Option<u32>,
+    #[serde(default)]
+    pub scenario: Option<String>,
+    #[serde(default)]
+    pub level: Option<CompressionLevel>,
+}
+
+impl Fleet {
+    pub fn uav(&self, id: u32) -> Option<&UavEntry> {
+        self.uavs.iter().find(|u| u.id == id)
+    }
+
+    /// Number of UAV hops from `id` to the edge (1 = sends straight to σ).
+    pub fn hops_to_edge(&self, id: u32) -> Option<usize> {
+        let mut at = self.uav(id)?;
+        for hops in 1..=self.uavs.len() {
+            match at.next_hop {
+                NextHop::Edge => return Some(hops),
+                NextHop::Uav(p) => at = self.uav(p)?,
+            }
+        }
+        None
+    }
+}
+
+impl Validate for Fleet {
+    fn validate(&self) -> Result<(), FieldError> {
+        if self.deadline_ms == 0 {
+            return Err(FieldError::new("deadline_ms", "expected a deadline Δ > 0 ms"));
+        }
+        if self.edge.data_addr.trim().is_empty() {
+            return Err(FieldError::new("edge.data_addr", "expected host:port"));
+        }
+        if self.uavs.is_empty() {
+            return Err(FieldError::new("uav", "expected at least one [[uav]] entry"));
+        }
+        let mut ids = BTreeSet::new();
+        for (i, u) in self.uavs.iter().enumerate() {
+            let field = |f: &str| format!("uav[{i}].{f}");
+            if !ids.insert(u.id) {
+                return Err(FieldError::new(field("id"), format!("UAV id {} is listed twice", u.id)));
+            }
+            if u.data_addr.trim().is_empty() {
+                return Err(FieldError::new(field("data_addr"), "expected host:port"));
+            }
+            if u.role == Role::Watch {
+                if u.target.is_none() {
+                    return Err(FieldError::new(field("target"), "a watcher needs a target id"));
+                }
+                if u.scenario.as_deref().is_none_or(str::is_empty) {
+                    return Err(FieldError::new(field("scenario"), "a watcher needs a scenario name"));
+                }
+                if u.level.is_none() {
+                    return Err(FieldError::new(field("level"), "a watcher needs a compression level 1..=100"));
+                }
+            }
+        }
+        let by_id: BTreeMap<u32, &UavEntry> = self.uavs.iter().map(|u| (u.id, u)).collect();
+        for (i, u) in self.uavs.iter().enumerate() {
+            if let NextHop::Uav(p) = u.next_hop {
+                if !by_id.contains_key(&p) {
+                    return Err(FieldError::new(
+                        format!("uav[{i}].next_hop"),
+                        format!("UAV {} names next hop {p}, which is not in the fleet", u.id),
+                    ));
+                }
+            }
+            if self.hops_to_edge(u.id).is_none() {
+                return Err(FieldError::new(
+                    format!("uav[{i}].next_hop"),
+                    format!("UAV {}'s next hops form a cycle and never reach the edge", u.id),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ConfigError, parse_toml};
+    use std::path::Path;
+
+    const FLEET: &str = r#"
+deadline_ms = 500
+[edge]
+data_addr = "127.0.0.1:7000"
+[[uav]]
+id = 1
+data_addr = "127.0.0.1:0"
+next_hop = "edge"
+role = "relay"
+[[uav]]
+id = 2
+data_addr = "127.0.0.1:0"
+next_hop = 1
+role = "watch"
+target = 1
+scenario = "maritime"
+level = 10
+"#;
+
+    fn parse(text: &str) -> Result<Fleet, ConfigError> {
+        parse_toml(Path::new("fleet.toml"), text)
+    }
+
+    #[test]
+    fn parses_a_two_hop_tree() {
+        let f = parse(FLEET).unwrap();
+        assert_eq!(f.uav(2).unwrap().next_hop, NextHop::Uav(1));
+        assert_eq!(f.uav(1).unwrap().next_hop, NextHop::Edge);
+        assert_eq!(f.hops_to_edge(2), Some(2));
+        assert_eq!(f.hops_to_edge(1), Some(1));
+    }
+
+    #[test]
+    fn cycle_is_named() {
+        let text = FLEET.replace("next_hop = \"edge\"", "next_hop = 2");
+        let err = parse(&text).unwrap_err().to_string();
+        assert!(err.starts_with("fleet.toml: field `uav[0].next_hop`"), "{err}");
+        assert!(err.contains("cycle"), "{err}");
+    }
+
+    #[test]
+    fn unknown_next_hop_and_missing_level() {
+        let err = parse(&FLEET.replace("next_hop = 1", "next_hop = 9")).unwrap_err().to_string();
+        assert!(err.contains("uav[1].next_hop") && err.contains("9"), "{err}");
+        let err = parse(&FLEET.replace("level = 10\n", "")).unwrap_err().to_string();
+        assert!(err.contains("uav[1].level"), "{err}");
+    }
+
+    #[test]
+    fn wrong_types_and_unknown_fields_name_the_field() {
+        let err = parse(&FLEET.replace("level = 10", "level = 0")).unwrap_err().to_string();
+        assert!(err.contains("fleet.toml") && err.contains("1..=100"), "{err}");
+        let err = parse(&FLEET.replace("role = \"relay\"", "role = \"relay\"\nspeed = 3")).unwrap_err().to_string();
+        assert!(err.contains("unknown field `speed`"), "{err}");
+        let err = parse(&FLEET.replace("next_hop = \"edge\"", "next_hop = \"cloud\"")).unwrap_err().to_string();
+        assert!(err.contains("next_hop"), "{err}");
+    }
+}

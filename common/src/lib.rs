@@ -1,0 +1,25 @@
+//! Sans-IO core shared by the A²-UAV daemons.
+//!
+//! Nothing in this crate touches a socket, a clock or the file system except
+//! [`config::load_toml`], which only reads the one file it is given. Time comes
+//! in as arguments (`created_us`, `now_us`), bytes come in and go out.
+//!
+//! - [`uav_to_edge`]: the task frame a UAV sends toward the edge server σ
+//!   (versioned header + JPEG payload), with a streaming `check`/`decode`
+//!   pair that bounds every length before allocating.
+//! - [`level`]: the paper's compression level l ∈ 1..=100 (JPEG quality
+//!   101 − l; level 1 is the best quality).
+//! - [`labels`]: ImageNet wnid ↔ class index, and dataset file naming.
+//! - [`fleet`]: the static fleet description (who watches what, who relays
+//!   to whom) and its validation as a tree rooted at the edge.
+//! - [`config`]: TOML loading with errors that name the file and field.
+//! - [`deadline`]: the accomplished-task rule of the paper (Definition 2).
+
+pub mod config;
+pub mod deadline;
+pub mod fleet;
+pub mod labels;
+pub mod level;
+pub mod uav_to_edge;
+
+pub use level::CompressionLevel;

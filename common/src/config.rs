@@ -51,7 +51,10 @@ pub trait Validate {
 }
 
 /// Parses `text` as the TOML file `path` and validates it.
-pub fn parse_toml<T: DeserializeOwned + Validate>(path: &Path, text: &str) -> Result<T, ConfigError> {
+pub fn parse_toml<T: DeserializeOwned + Validate>(
+    path: &Path,
+    text: &str,
+) -> Result<T, ConfigError> {
     let value: T = toml::from_str(text).map_err(|e| ConfigError::Parse {
         path: path.to_owned(),
         message: e.to_string().trim_end().to_owned(),

@@ -55,7 +55,9 @@ mod edge_str {
         if s == "edge" {
             Ok(())
         } else {
-            Err(D::Error::custom(format!("expected \"edge\" or a UAV id, got {s:?}")))
+            Err(D::Error::custom(format!(
+                "expected \"edge\" or a UAV id, got {s:?}"
+            )))
         }
     }
 }
@@ -106,32 +108,50 @@ impl Fleet {
 impl Validate for Fleet {
     fn validate(&self) -> Result<(), FieldError> {
         if self.deadline_ms == 0 {
-            return Err(FieldError::new("deadline_ms", "expected a deadline Δ > 0 ms"));
+            return Err(FieldError::new(
+                "deadline_ms",
+                "expected a deadline Δ > 0 ms",
+            ));
         }
         if self.edge.data_addr.trim().is_empty() {
             return Err(FieldError::new("edge.data_addr", "expected host:port"));
         }
         if self.uavs.is_empty() {
-            return Err(FieldError::new("uav", "expected at least one [[uav]] entry"));
+            return Err(FieldError::new(
+                "uav",
+                "expected at least one [[uav]] entry",
+            ));
         }
         let mut ids = BTreeSet::new();
         for (i, u) in self.uavs.iter().enumerate() {
             let field = |f: &str| format!("uav[{i}].{f}");
             if !ids.insert(u.id) {
-                return Err(FieldError::new(field("id"), format!("UAV id {} is listed twice", u.id)));
+                return Err(FieldError::new(
+                    field("id"),
+                    format!("UAV id {} is listed twice", u.id),
+                ));
             }
             if u.data_addr.trim().is_empty() {
                 return Err(FieldError::new(field("data_addr"), "expected host:port"));
             }
             if u.role == Role::Watch {
                 if u.target.is_none() {
-                    return Err(FieldError::new(field("target"), "a watcher needs a target id"));
+                    return Err(FieldError::new(
+                        field("target"),
+                        "a watcher needs a target id",
+                    ));
                 }
                 if u.scenario.as_deref().is_none_or(str::is_empty) {
-                    return Err(FieldError::new(field("scenario"), "a watcher needs a scenario name"));
+                    return Err(FieldError::new(
+                        field("scenario"),
+                        "a watcher needs a scenario name",
+                    ));
                 }
                 if u.level.is_none() {
-                    return Err(FieldError::new(field("level"), "a watcher needs a compression level 1..=100"));
+                    return Err(FieldError::new(
+                        field("level"),
+                        "a watcher needs a compression level 1..=100",
+                    ));
                 }
             }
         }
@@ -148,7 +168,10 @@ impl Validate for Fleet {
             if self.hops_to_edge(u.id).is_none() {
                 return Err(FieldError::new(
                     format!("uav[{i}].next_hop"),
-                    format!("UAV {}'s next hops form a cycle and never reach the edge", u.id),
+                    format!(
+                        "UAV {}'s next hops form a cycle and never reach the edge",
+                        u.id
+                    ),
                 ));
             }
         }
@@ -198,25 +221,44 @@ level = 10
     fn cycle_is_named() {
         let text = FLEET.replace("next_hop = \"edge\"", "next_hop = 2");
         let err = parse(&text).unwrap_err().to_string();
-        assert!(err.starts_with("fleet.toml: field `uav[0].next_hop`"), "{err}");
+        assert!(
+            err.starts_with("fleet.toml: field `uav[0].next_hop`"),
+            "{err}"
+        );
         assert!(err.contains("cycle"), "{err}");
     }
 
     #[test]
     fn unknown_next_hop_and_missing_level() {
-        let err = parse(&FLEET.replace("next_hop = 1", "next_hop = 9")).unwrap_err().to_string();
-        assert!(err.contains("uav[1].next_hop") && err.contains("9"), "{err}");
-        let err = parse(&FLEET.replace("level = 10\n", "")).unwrap_err().to_string();
+        let err = parse(&FLEET.replace("next_hop = 1", "next_hop = 9"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("uav[1].next_hop") && err.contains("9"),
+            "{err}"
+        );
+        let err = parse(&FLEET.replace("level = 10\n", ""))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("uav[1].level"), "{err}");
     }
 
     #[test]
     fn wrong_types_and_unknown_fields_name_the_field() {
-        let err = parse(&FLEET.replace("level = 10", "level = 0")).unwrap_err().to_string();
-        assert!(err.contains("fleet.toml") && err.contains("1..=100"), "{err}");
-        let err = parse(&FLEET.replace("role = \"relay\"", "role = \"relay\"\nspeed = 3")).unwrap_err().to_string();
+        let err = parse(&FLEET.replace("level = 10", "level = 0"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("fleet.toml") && err.contains("1..=100"),
+            "{err}"
+        );
+        let err = parse(&FLEET.replace("role = \"relay\"", "role = \"relay\"\nspeed = 3"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("unknown field `speed`"), "{err}");
-        let err = parse(&FLEET.replace("next_hop = \"edge\"", "next_hop = \"cloud\"")).unwrap_err().to_string();
+        let err = parse(&FLEET.replace("next_hop = \"edge\"", "next_hop = \"cloud\""))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("next_hop"), "{err}");
     }
 }

@@ -22,7 +22,11 @@ pub enum LabelError {
     #[error("line {line}: expected `index<TAB>wnid<TAB>name`, got {text:?}")]
     BadLine { line: usize, text: String },
     #[error("line {line}: index {found} out of order (expected {expected})")]
-    OutOfOrder { line: usize, found: usize, expected: usize },
+    OutOfOrder {
+        line: usize,
+        found: usize,
+        expected: usize,
+    },
     #[error("wnid {0} listed twice")]
     Duplicate(String),
     #[error("no classes listed")]
@@ -73,7 +77,11 @@ impl LabelMap {
         if wnids.is_empty() {
             return Err(LabelError::Empty);
         }
-        Ok(Self { wnids, names, index })
+        Ok(Self {
+            wnids,
+            names,
+            index,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -136,12 +144,18 @@ mod tests {
             LabelMap::from_tsv("0\tn1\ta\n1\tn1\tb\n"),
             Err(LabelError::Duplicate("n1".into()))
         );
-        assert_eq!(LabelMap::from_tsv("index\twnid\tname\n"), Err(LabelError::Empty));
+        assert_eq!(
+            LabelMap::from_tsv("index\twnid\tname\n"),
+            Err(LabelError::Empty)
+        );
     }
 
     #[test]
     fn wnid_from_file_names() {
-        assert_eq!(wnid_of_file_name("n03344393_fireboat.JPEG"), Some("n03344393"));
+        assert_eq!(
+            wnid_of_file_name("n03344393_fireboat.JPEG"),
+            Some("n03344393")
+        );
         assert_eq!(wnid_of_file_name("n03344393.jpg"), Some("n03344393"));
         assert_eq!(wnid_of_file_name("fireboat.jpg"), None);
         assert_eq!(wnid_of_file_name("n0334439_x.jpg"), None);

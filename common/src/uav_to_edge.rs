@@ -138,7 +138,9 @@ pub fn check(buf: &[u8], limits: &Limits) -> Result<usize, FrameError> {
     if buf.len() < 6 {
         // Reject a wrong magic as soon as its four bytes are in.
         if buf.len() >= 4 && u32_at(buf, 0) != MAGIC {
-            return Err(FrameError::BadMagic { found: u32_at(buf, 0) });
+            return Err(FrameError::BadMagic {
+                found: u32_at(buf, 0),
+            });
         }
         return Err(need(FIXED_PREFIX));
     }
@@ -225,7 +227,8 @@ pub fn decode(frame: &[u8], limits: &Limits) -> Result<Task, FrameError> {
             FrameError::Malformed(msg)
         }
     })?;
-    let level = CompressionLevel::try_from(wire.level).map_err(|_| FrameError::BadLevel(wire.level))?;
+    let level =
+        CompressionLevel::try_from(wire.level).map_err(|_| FrameError::BadLevel(wire.level))?;
     Ok(Task {
         header: TaskHeader {
             task_id: wire.task_id,
@@ -273,7 +276,7 @@ mod tests {
         0x01, 0x00, // version 1
         7, 0, 0, 0, 0, 0, 0, 0, // task_id
         3, 0, 0, 0, // origin_uav
-        2, 0, 0, 0, // target_id
+        2, 0, 0, 0,  // target_id
         50, // level
         0x01, 0x40, 0x1e, 0x18, 0x24, 0x0a, 0x06, 0x00, // created_us
         8, 0, 0, 0, 0, 0, 0, 0, b'm', b'a', b'r', b'i', b't', b'i', b'm', b'e', // scenario
@@ -316,7 +319,10 @@ mod tests {
         };
         // Only the header is present: the length alone must be enough to refuse.
         let head = &GOLDEN[..GOLDEN.len() - 4];
-        assert_eq!(check(head, &limits), Err(FrameError::PayloadTooLarge { len: 4, max: 3 }));
+        assert_eq!(
+            check(head, &limits),
+            Err(FrameError::PayloadTooLarge { len: 4, max: 3 })
+        );
         let mut huge = head[..head.len() - 8].to_vec();
         huge.extend_from_slice(&u64::MAX.to_le_bytes());
         assert!(matches!(
@@ -329,7 +335,10 @@ mod tests {
     fn bad_magic_version_level_tag() {
         let mut b = GOLDEN.to_vec();
         b[0] = b'X';
-        assert!(matches!(check(&b[..4], &Limits::default()), Err(FrameError::BadMagic { .. })));
+        assert!(matches!(
+            check(&b[..4], &Limits::default()),
+            Err(FrameError::BadMagic { .. })
+        ));
         let mut b = GOLDEN.to_vec();
         b[4] = 9;
         assert_eq!(
@@ -341,7 +350,10 @@ mod tests {
         assert_eq!(check(&b, &Limits::default()), Err(FrameError::BadLevel(0)));
         let mut b = GOLDEN.to_vec();
         b[47] = 2;
-        assert_eq!(check(&b, &Limits::default()), Err(FrameError::BadOptionTag(2)));
+        assert_eq!(
+            check(&b, &Limits::default()),
+            Err(FrameError::BadOptionTag(2))
+        );
     }
 
     #[test]
@@ -356,14 +368,20 @@ mod tests {
         );
         let mut b = GOLDEN.to_vec();
         b[40] = 0xFF;
-        assert_eq!(decode(&b, &Limits::default()), Err(FrameError::ScenarioNotUtf8));
+        assert_eq!(
+            decode(&b, &Limits::default()),
+            Err(FrameError::ScenarioNotUtf8)
+        );
     }
 
     #[test]
     fn empty_payload_rejected() {
         let mut t = sample();
         t.payload.clear();
-        assert_eq!(check(&encode(&t), &Limits::default()), Err(FrameError::EmptyPayload));
+        assert_eq!(
+            check(&encode(&t), &Limits::default()),
+            Err(FrameError::EmptyPayload)
+        );
     }
 
     fn arb_task() -> impl Strategy<Value = Task> {
@@ -377,18 +395,20 @@ mod tests {
             proptest::option::of(any::<u16>()),
             proptest::collection::vec(any::<u8>(), 1..2048),
         )
-            .prop_map(|(task_id, origin_uav, target_id, l, created_us, scenario, gt, payload)| Task {
-                header: TaskHeader {
-                    task_id,
-                    origin_uav,
-                    target_id,
-                    level: CompressionLevel::new(l).unwrap(),
-                    created_us,
-                    scenario,
-                    ground_truth: gt,
+            .prop_map(
+                |(task_id, origin_uav, target_id, l, created_us, scenario, gt, payload)| Task {
+                    header: TaskHeader {
+                        task_id,
+                        origin_uav,
+                        target_id,
+                        level: CompressionLevel::new(l).unwrap(),
+                        created_us,
+                        scenario,
+                        ground_truth: gt,
+                    },
+                    payload,
                 },
-                payload,
-            })
+            )
     }
 
     proptest! {

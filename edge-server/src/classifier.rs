@@ -1,0 +1,315 @@
+//! The DNN at the edge: an ONNX model run by ONNX Runtime through `ort`.
+//!
+//! ONNX Runtime is loaded at run time (`load-dynamic`) from
+//! `$ORT_DYLIB_PATH`, else `$A2UAV_HOME/onnxruntime/libonnxruntime.so.*`,
+//! which the setup script unpacks from the official PyPI wheel; nothing is
+//! downloaded at build time, so the same build works on an air-gapped Jetson.
+//! One process-wide environment; one [`Classifier`] per worker thread.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use a2uav_common::config::{ConfigError, load_toml};
+use a2uav_common::labels::{LabelError, LabelMap};
+use ndarray::ArrayView4;
+use ort::session::Session;
+use ort::value::TensorRef;
+use thiserror::Error;
+
+use crate::model::{ModelSpec, a2uav_home};
+use crate::preprocess::{PreprocessError, jpeg_to_tensor};
+
+const ORT_LIB: &str = "libonnxruntime.so.1.32.0";
+
+#[derive(Debug, Error)]
+pub enum ClassifierError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("{spec}: field `{field}`: file {file} not found (looked in {looked})", looked = .looked.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
+    Missing {
+        spec: PathBuf,
+        field: &'static str,
+        file: PathBuf,
+        looked: Vec<PathBuf>,
+    },
+    #[error("{path}: {source}")]
+    Labels {
+        path: PathBuf,
+        #[source]
+        source: LabelError,
+    },
+    #[error("{0}: cannot read: {1}")]
+    Read(PathBuf, std::io::Error),
+    #[error(
+        "ONNX Runtime library not found at {0} (set ORT_DYLIB_PATH, or run deploy/setup.sh to fetch it)"
+    )]
+    NoRuntime(PathBuf),
+    #[error("loading ONNX Runtime from {path}: {message}")]
+    Runtime { path: PathBuf, message: String },
+    #[error("{model}: {message}")]
+    Session { model: PathBuf, message: String },
+    #[error("model {model} disagrees with {spec}: {message}")]
+    Shape {
+        model: PathBuf,
+        spec: PathBuf,
+        message: String,
+    },
+    #[error("inference failed: {0}")]
+    Run(String),
+}
+
+/// One top-1 answer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prediction {
+    pub class: u16,
+    /// Softmax probability of `class`.
+    pub confidence: f32,
+}
+
+static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+
+/// The ONNX Runtime shared library this process will load.
+pub fn runtime_library() -> PathBuf {
+    std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| a2uav_home().join("onnxruntime").join(ORT_LIB))
+}
+
+fn environment() -> Result<&'static ort::environment::Environment, ClassifierError> {
+    let lib = runtime_library();
+    if !lib.exists() {
+        return Err(ClassifierError::NoRuntime(lib));
+    }
+    ENVIRONMENT
+        .get_or_init(|| {
+            ort::init_from(&lib)
+                .map_err(|e| e.to_string())?
+                .with_name("a2uav")
+                .build()
+                .map_err(|e| e.to_string())
+        })
+        .as_ref()
+        .map_err(|message| ClassifierError::Runtime {
+            path: lib.clone(),
+            message: message.clone(),
+        })
+}
+
+/// A loaded model plus its preprocessing recipe and labels.
+#[derive(Debug)]
+pub struct Classifier {
+    session: Session,
+    spec: ModelSpec,
+    labels: LabelMap,
+    onnx: PathBuf,
+    scratch: Vec<f32>,
+}
+
+impl Classifier {
+    /// Loads the model described by the TOML at `spec_path`, with
+    /// `intra_threads` ONNX Runtime threads (0 = ONNX Runtime's default).
+    pub fn load(spec_path: &Path, intra_threads: usize) -> Result<Self, ClassifierError> {
+        let spec: ModelSpec = load_toml(spec_path)?;
+        let find = |field: &'static str, file: &Path| {
+            ModelSpec::resolve(spec_path, file).map_err(|looked| ClassifierError::Missing {
+                spec: spec_path.to_owned(),
+                field,
+                file: file.to_owned(),
+                looked,
+            })
+        };
+        let onnx = find("onnx", &spec.onnx)?;
+        let labels_path = find("labels", &spec.labels)?;
+        let text = std::fs::read_to_string(&labels_path)
+            .map_err(|e| ClassifierError::Read(labels_path.clone(), e))?;
+        let labels = LabelMap::from_tsv(&text).map_err(|source| ClassifierError::Labels {
+            path: labels_path.clone(),
+            source,
+        })?;
+        let env = environment()?;
+        let session_err = |e: &dyn std::fmt::Display| ClassifierError::Session {
+            model: onnx.clone(),
+            message: e.to_string(),
+        };
+        let mut builder = Session::builder(env).map_err(|e| session_err(&e))?;
+        if intra_threads > 0 {
+            builder = builder
+                .with_intra_threads(intra_threads)
+                .map_err(|e| session_err(&e))?;
+        }
+        let session = builder
+            .commit_from_file(&onnx)
+            .map_err(|e| session_err(&e))?;
+        let this = Self {
+            session,
+            spec,
+            labels,
+            onnx,
+            scratch: Vec::new(),
+        };
+        this.check_signature(spec_path)?;
+        Ok(this)
+    }
+
+    /// Refuses a model whose input or output disagrees with its TOML, before
+    /// any image is fed to it.
+    fn check_signature(&self, spec_path: &Path) -> Result<(), ClassifierError> {
+        let shape_err = |message: String| ClassifierError::Shape {
+            model: self.onnx.clone(),
+            spec: spec_path.to_owned(),
+            message,
+        };
+        let input = self
+            .session
+            .inputs()
+            .iter()
+            .find(|o| o.name() == self.spec.input)
+            .ok_or_else(|| shape_err(format!("no input named {:?}", self.spec.input)))?;
+        let s = i64::from(self.spec.input_size);
+        let dims: Vec<i64> = input
+            .dtype()
+            .tensor_shape()
+            .map(|sh| sh.iter().copied().collect())
+            .unwrap_or_default();
+        let ok =
+            dims.len() == 4 && dims[1] == 3 && [dims[2], dims[3]].iter().all(|&d| d == s || d < 0);
+        if !ok {
+            return Err(shape_err(format!(
+                "input {:?} has shape {dims:?}, the TOML says [N, 3, {s}, {s}]",
+                self.spec.input
+            )));
+        }
+        let output = self
+            .session
+            .outputs()
+            .iter()
+            .find(|o| o.name() == self.spec.output)
+            .ok_or_else(|| shape_err(format!("no output named {:?}", self.spec.output)))?;
+        let classes = output
+            .dtype()
+            .tensor_shape()
+            .and_then(|sh| sh.last().copied())
+            .unwrap_or(-1);
+        if classes >= 0 && classes as usize != self.labels.len() {
+            return Err(shape_err(format!(
+                "output has {classes} classes, the label map has {}",
+                self.labels.len()
+            )));
+        }
+        Ok(())
+    }
+
+    pub fn spec(&self) -> &ModelSpec {
+        &self.spec
+    }
+
+    pub fn labels(&self) -> &LabelMap {
+        &self.labels
+    }
+
+    /// Floats in one preprocessed image.
+    pub fn image_len(&self) -> usize {
+        let s = self.spec.input_size as usize;
+        3 * s * s
+    }
+
+    /// Decodes and preprocesses one JPEG into `out` (see [`Self::image_len`]).
+    pub fn preprocess(&self, jpeg: &[u8], out: &mut [f32]) -> Result<(), PreprocessError> {
+        jpeg_to_tensor(jpeg, &self.spec, out)
+    }
+
+    /// Classifies `n` preprocessed images laid end to end in `batch`.
+    pub fn classify_tensors(&mut self, batch: &[f32]) -> Result<Vec<Prediction>, ClassifierError> {
+        let s = self.spec.input_size as usize;
+        let n = batch.len() / self.image_len();
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let view = ArrayView4::from_shape((n, 3, s, s), &batch[..n * self.image_len()])
+            .map_err(|e| ClassifierError::Run(e.to_string()))?;
+        let tensor =
+            TensorRef::from_array_view(view).map_err(|e| ClassifierError::Run(e.to_string()))?;
+        let input_name = self.spec.input.clone();
+        let output_name = self.spec.output.clone();
+        let outputs = self
+            .session
+            .run(ort::inputs![input_name => tensor])
+            .map_err(|e| ClassifierError::Run(e.to_string()))?;
+        let (shape, logits) = outputs[output_name.as_str()]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| ClassifierError::Run(e.to_string()))?;
+        let classes = shape.last().copied().unwrap_or(0) as usize;
+        if classes == 0 || logits.len() != n * classes {
+            return Err(ClassifierError::Run(format!(
+                "unexpected output shape {shape:?}"
+            )));
+        }
+        Ok(logits.chunks_exact(classes).map(top1).collect())
+    }
+
+    /// Decodes, preprocesses and classifies a batch of JPEGs. An image that
+    /// fails to decode gets its own error; the rest are still classified.
+    pub fn classify_jpegs(
+        &mut self,
+        jpegs: &[&[u8]],
+    ) -> Result<Vec<Result<Prediction, PreprocessError>>, ClassifierError> {
+        let len = self.image_len();
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.clear();
+        let mut slots = Vec::with_capacity(jpegs.len());
+        for jpeg in jpegs {
+            let start = scratch.len();
+            scratch.resize(start + len, 0.0);
+            match jpeg_to_tensor(jpeg, &self.spec, &mut scratch[start..]) {
+                Ok(()) => slots.push(Ok(())),
+                Err(e) => {
+                    scratch.truncate(start);
+                    slots.push(Err(e));
+                }
+            }
+        }
+        let preds = self.classify_tensors(&scratch);
+        self.scratch = scratch;
+        let mut preds = preds?.into_iter();
+        Ok(slots
+            .into_iter()
+            .map(|s| {
+                s.map(|()| {
+                    preds.next().unwrap_or(Prediction {
+                        class: 0,
+                        confidence: 0.0,
+                    })
+                })
+            })
+            .collect())
+    }
+}
+
+/// Argmax and its softmax probability.
+fn top1(logits: &[f32]) -> Prediction {
+    let (class, max) = logits
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, f32::NEG_INFINITY), |best, (i, v)| {
+            if v > best.1 { (i, v) } else { best }
+        });
+    let sum: f32 = logits.iter().map(|v| (v - max).exp()).sum();
+    Prediction {
+        class: class as u16,
+        confidence: 1.0 / sum,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn top1_and_softmax() {
+        let p = top1(&[0.0, 2.0, 0.0]);
+        assert_eq!(p.class, 1);
+        let e2 = 2f32.exp();
+        assert!((p.confidence - e2 / (e2 + 2.0)).abs() < 1e-6);
+    }
+}

@@ -10,16 +10,28 @@
 //! - [`level`]: the paper's compression level l ∈ 1..=100 (JPEG quality
 //!   101 − l; level 1 is the best quality).
 //! - [`labels`]: ImageNet wnid ↔ class index, and dataset file naming.
+//! - [`scenario`]: the paper's application scenarios (sets of classes).
 //! - [`fleet`]: the static fleet description (who watches what, who relays
 //!   to whom) and its validation as a tree rooted at the edge.
+//! - `connection` (feature `tokio`): the one place bytes come off a socket
+//!   and become frames.
+//! - `daemon` (feature `tokio`): logging, signals, systemd notify.
 //! - [`config`]: TOML loading with errors that name the file and field.
+//! - [`events`]: JSON-lines events on stdout for operators and tests.
 //! - [`deadline`]: the accomplished-task rule of the paper (Definition 2).
 
+pub mod clock;
 pub mod config;
+#[cfg(feature = "tokio")]
+pub mod connection;
+#[cfg(feature = "tokio")]
+pub mod daemon;
 pub mod deadline;
+pub mod events;
 pub mod fleet;
 pub mod labels;
 pub mod level;
+pub mod scenario;
 pub mod uav_to_edge;
 
 pub use level::CompressionLevel;

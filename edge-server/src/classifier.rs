@@ -287,13 +287,14 @@ impl Classifier {
 
 /// Argmax and its softmax probability.
 fn top1(logits: &[f32]) -> Prediction {
-    let (class, max) = logits
-        .iter()
-        .copied()
-        .enumerate()
-        .fold((0, f32::NEG_INFINITY), |best, (i, v)| {
-            if v > best.1 { (i, v) } else { best }
-        });
+    let (class, max) =
+        logits
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, f32::NEG_INFINITY), |best, (i, v)| {
+                if v > best.1 { (i, v) } else { best }
+            });
     let sum: f32 = logits.iter().map(|v| (v - max).exp()).sum();
     Prediction {
         class: class as u16,

@@ -1,0 +1,310 @@
+//! Accounting of accomplished tasks (paper, Definition 2), per target, per
+//! UAV and overall. Sans-IO: outcomes come in with their timestamps, a
+//! [`Report`] comes out.
+//!
+//! A task is *accomplished* when it is on time (arrival − creation ≤ Δ, or
+//! completion − creation under [`DeadlineMode::Completion`]) and the DNN's
+//! top-1 equals its ground truth. Tasks without ground truth (a live camera)
+//! are counted as delivered and timed, but cannot be judged correct.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use a2uav_common::deadline::{DeadlineMode, on_time};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+/// What the edge learned about one task.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    pub origin_uav: u32,
+    pub target_id: u32,
+    pub created_us: u64,
+    pub arrival_us: u64,
+    pub completion_us: u64,
+    /// `None` when the payload could not be decoded as an image.
+    pub predicted: Option<u16>,
+    pub ground_truth: Option<u16>,
+}
+
+/// Counters for one slice of the tasks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Counts {
+    /// Tasks that reached the edge.
+    pub delivered: u64,
+    /// On time and correct.
+    pub accomplished: u64,
+    /// Past the deadline Δ (whatever the answer).
+    pub expired: u64,
+    /// On time but misclassified.
+    pub misclassified: u64,
+    /// Payload was not a decodable image.
+    pub undecodable: u64,
+    /// Classified tasks that carried a ground truth.
+    pub labelled: u64,
+    /// Classified correctly, on time or not.
+    pub correct: u64,
+}
+
+impl Counts {
+    fn add(&mut self, on_time: bool, o: &Outcome) {
+        self.delivered += 1;
+        if !on_time {
+            self.expired += 1;
+        }
+        let Some(pred) = o.predicted else {
+            self.undecodable += 1;
+            return;
+        };
+        if let Some(gt) = o.ground_truth {
+            self.labelled += 1;
+            let correct = pred == gt;
+            self.correct += u64::from(correct);
+            if on_time {
+                if correct {
+                    self.accomplished += 1;
+                } else {
+                    self.misclassified += 1;
+                }
+            }
+        }
+    }
+
+    /// Top-1 accuracy over labelled tasks, on time or not.
+    pub fn accuracy(&self) -> Option<f64> {
+        (self.labelled > 0).then(|| self.correct as f64 / self.labelled as f64)
+    }
+}
+
+/// Latency summary in milliseconds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Latency {
+    pub count: u64,
+    pub p50_ms: f64,
+    pub p90_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+fn summarize(h: &Histogram<u64>) -> Latency {
+    let ms = |us: u64| us as f64 / 1000.0;
+    Latency {
+        count: h.len(),
+        p50_ms: ms(h.value_at_quantile(0.5)),
+        p90_ms: ms(h.value_at_quantile(0.9)),
+        p99_ms: ms(h.value_at_quantile(0.99)),
+        max_ms: ms(h.max()),
+    }
+}
+
+/// The running tally.
+#[derive(Debug)]
+pub struct Accounting {
+    deadline_us: u64,
+    mode: DeadlineMode,
+    overall: Counts,
+    per_target: BTreeMap<u32, Counts>,
+    per_uav: BTreeMap<u32, Counts>,
+    arrival: Histogram<u64>,
+    completion: Histogram<u64>,
+    bad_connections: u64,
+}
+
+/// A snapshot, as written to JSON.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    pub deadline_ms: f64,
+    pub deadline_mode: DeadlineMode,
+    pub overall: Counts,
+    pub accuracy: Option<f64>,
+    pub per_target: BTreeMap<u32, Counts>,
+    pub per_uav: BTreeMap<u32, Counts>,
+    /// Creation → arrival at the edge.
+    pub arrival_latency: Latency,
+    /// Creation → end of inference.
+    pub completion_latency: Latency,
+    /// Connections closed because the peer sent a malformed frame.
+    pub bad_connections: u64,
+}
+
+impl Accounting {
+    pub fn new(deadline_us: u64, mode: DeadlineMode) -> Self {
+        // 1 µs .. 1 h at 3 significant digits; the bounds are constants, so
+        // construction cannot fail.
+        let hist = || {
+            Histogram::new_with_bounds(1, 3_600_000_000, 3).unwrap_or_else(|e| unreachable!("{e}"))
+        };
+        Self {
+            deadline_us,
+            mode,
+            overall: Counts::default(),
+            per_target: BTreeMap::new(),
+            per_uav: BTreeMap::new(),
+            arrival: hist(),
+            completion: hist(),
+            bad_connections: 0,
+        }
+    }
+
+    pub fn record(&mut self, o: &Outcome) {
+        let at = match self.mode {
+            DeadlineMode::Arrival => o.arrival_us,
+            DeadlineMode::Completion => o.completion_us,
+        };
+        let ok = on_time(o.created_us, at, self.deadline_us);
+        self.overall.add(ok, o);
+        self.per_target.entry(o.target_id).or_default().add(ok, o);
+        self.per_uav.entry(o.origin_uav).or_default().add(ok, o);
+        self.arrival
+            .saturating_record(o.arrival_us.saturating_sub(o.created_us).max(1));
+        self.completion
+            .saturating_record(o.completion_us.saturating_sub(o.created_us).max(1));
+    }
+
+    pub fn bad_connection(&mut self) {
+        self.bad_connections += 1;
+    }
+
+    pub fn report(&self) -> Report {
+        Report {
+            deadline_ms: self.deadline_us as f64 / 1000.0,
+            deadline_mode: self.mode,
+            accuracy: self.overall.accuracy(),
+            overall: self.overall.clone(),
+            per_target: self.per_target.clone(),
+            per_uav: self.per_uav.clone(),
+            arrival_latency: summarize(&self.arrival),
+            completion_latency: summarize(&self.completion),
+            bad_connections: self.bad_connections,
+        }
+    }
+}
+
+impl Report {
+    /// A human-readable table.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        let pct = |c: &Counts| {
+            if c.delivered == 0 {
+                "-".to_string()
+            } else {
+                format!("{:.1}%", 100.0 * c.accomplished as f64 / c.delivered as f64)
+            }
+        };
+        let acc = |c: &Counts| {
+            c.accuracy()
+                .map_or("-".into(), |a| format!("{:.1}%", 100.0 * a))
+        };
+        let _ = writeln!(
+            s,
+            "A²-UAV edge report (Δ = {} ms, deadline at {:?})",
+            self.deadline_ms, self.deadline_mode
+        );
+        let _ = writeln!(
+            s,
+            "{:<12} {:>9} {:>12} {:>8} {:>8} {:>13} {:>11} {:>9}",
+            "",
+            "delivered",
+            "accomplished",
+            "share",
+            "expired",
+            "misclassified",
+            "undecodable",
+            "accuracy"
+        );
+        let mut row = |name: String, c: &Counts| {
+            let _ = writeln!(
+                s,
+                "{:<12} {:>9} {:>12} {:>8} {:>8} {:>13} {:>11} {:>9}",
+                name,
+                c.delivered,
+                c.accomplished,
+                pct(c),
+                c.expired,
+                c.misclassified,
+                c.undecodable,
+                acc(c)
+            );
+        };
+        for (t, c) in &self.per_target {
+            row(format!("target {t}"), c);
+        }
+        for (u, c) in &self.per_uav {
+            row(format!("uav {u}"), c);
+        }
+        row("overall".into(), &self.overall);
+        for (name, l) in [
+            ("arrival", &self.arrival_latency),
+            ("completion", &self.completion_latency),
+        ] {
+            let _ = writeln!(
+                s,
+                "{name:<10} latency: p50 {:.1} ms  p90 {:.1} ms  p99 {:.1} ms  max {:.1} ms  (n = {})",
+                l.p50_ms, l.p90_ms, l.p99_ms, l.max_ms, l.count
+            );
+        }
+        if self.bad_connections > 0 {
+            let _ = writeln!(s, "bad connections closed: {}", self.bad_connections);
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn o(uav: u32, created: u64, arrival: u64, pred: Option<u16>, gt: Option<u16>) -> Outcome {
+        Outcome {
+            origin_uav: uav,
+            target_id: uav * 10,
+            created_us: created,
+            arrival_us: arrival,
+            completion_us: arrival + 50_000,
+            predicted: pred,
+            ground_truth: gt,
+        }
+    }
+
+    #[test]
+    fn definition_2_on_time_and_correct() {
+        let mut a = Accounting::new(100_000, DeadlineMode::Arrival);
+        a.record(&o(1, 0, 90_000, Some(3), Some(3))); // accomplished
+        a.record(&o(1, 0, 90_000, Some(4), Some(3))); // misclassified
+        a.record(&o(1, 0, 150_000, Some(3), Some(3))); // late, though correct
+        a.record(&o(2, 0, 10_000, None, Some(3))); // undecodable
+        a.record(&o(2, 0, 10_000, Some(1), None)); // unlabelled
+        let r = a.report();
+        assert_eq!(r.overall.delivered, 5);
+        assert_eq!(r.overall.accomplished, 1);
+        assert_eq!(r.overall.misclassified, 1);
+        assert_eq!(r.overall.expired, 1);
+        assert_eq!(r.overall.undecodable, 1);
+        assert_eq!(r.overall.labelled, 3);
+        assert_eq!(r.accuracy, Some(2.0 / 3.0));
+        assert_eq!(r.per_uav[&1].accomplished, 1);
+        assert_eq!(r.per_target[&20].delivered, 2);
+        assert!(r.table().contains("target 10"));
+    }
+
+    #[test]
+    fn completion_mode_counts_inference_time() {
+        let mut a = Accounting::new(100_000, DeadlineMode::Completion);
+        a.record(&o(1, 0, 90_000, Some(3), Some(3))); // completes at 140 ms
+        assert_eq!(a.report().overall.accomplished, 0);
+        assert_eq!(a.report().overall.expired, 1);
+    }
+
+    #[test]
+    fn latency_percentiles() {
+        let mut a = Accounting::new(1_000_000, DeadlineMode::Arrival);
+        for ms in 1..=100u64 {
+            a.record(&o(1, 0, ms * 1000, Some(0), Some(0)));
+        }
+        let l = a.report().arrival_latency;
+        assert_eq!(l.count, 100);
+        assert!((l.p50_ms - 50.0).abs() < 0.1, "{l:?}");
+        assert!((l.p99_ms - 99.0).abs() < 0.1, "{l:?}");
+        assert!((l.max_ms - 100.0).abs() < 0.1, "{l:?}");
+    }
+}

@@ -1,0 +1,285 @@
+//! `a2uav-edge serve`: the task listener and the inference worker pool.
+//!
+//! Network side (tokio): one task per connection reads frames, stamps
+//! arrival, and queues them. Inference side (OS threads): each worker owns
+//! an ONNX Runtime session, takes one job and then whatever else is already
+//! waiting (up to `max_batch`), classifies them as one batch, and records
+//! the outcomes. The bounded queue between them means a slow model pushes
+//! back on the TCP connections instead of growing memory, and the sockets
+//! never wait on inference.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, PoisonError};
+
+use a2uav_common::clock::now_us;
+use a2uav_common::connection::FrameReader;
+use a2uav_common::events::emit;
+use a2uav_common::uav_to_edge::{Limits, TaskHeader, decode};
+use serde_json::json;
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinSet;
+use tracing::{debug, info, warn};
+
+use crate::classifier::{Classifier, ClassifierError};
+use crate::config::ServeConfig;
+use crate::report::{Accounting, Outcome, Report};
+
+/// A task waiting for inference.
+#[derive(Debug)]
+struct Job {
+    header: TaskHeader,
+    payload: Vec<u8>,
+    arrival_us: u64,
+}
+
+type SharedAccounting = Arc<Mutex<Accounting>>;
+
+fn lock(a: &SharedAccounting) -> std::sync::MutexGuard<'_, Accounting> {
+    a.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        addr: String,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Model(#[from] ClassifierError),
+}
+
+/// Something that wants a report now (SIGUSR1 in the binary).
+pub type ReportRequests = mpsc::Receiver<()>;
+
+/// Serves until `shutdown` resolves, then drains and returns the report.
+pub async fn run(
+    cfg: ServeConfig,
+    shutdown: impl Future<Output = ()>,
+    mut report_requests: ReportRequests,
+) -> Result<Report, ServeError> {
+    let accounting: SharedAccounting = Arc::new(Mutex::new(Accounting::new(
+        cfg.deadline_us,
+        cfg.deadline_mode,
+    )));
+    let (job_tx, job_rx) = mpsc::channel::<Job>(cfg.queue);
+    let job_rx = Arc::new(Mutex::new(job_rx));
+
+    // Load every session before accepting a task: a bad model fails here.
+    let mut workers = Vec::new();
+    let (ready_tx, mut ready_rx) = mpsc::channel::<Result<(), ClassifierError>>(cfg.workers);
+    for i in 0..cfg.workers {
+        let (rx, acc, ready, model) = (
+            job_rx.clone(),
+            accounting.clone(),
+            ready_tx.clone(),
+            cfg.model.clone(),
+        );
+        let (threads, max_batch) = (cfg.intra_threads, cfg.max_batch);
+        let handle = std::thread::Builder::new()
+            .name(format!("infer-{i}"))
+            .spawn(move || worker(&model, threads, max_batch, &rx, &acc, &ready))
+            .map_err(|e| ServeError::Bind {
+                addr: "inference thread".into(),
+                source: e,
+            })?;
+        workers.push(handle);
+    }
+    drop(ready_tx);
+    for _ in 0..cfg.workers {
+        if let Some(r) = ready_rx.recv().await {
+            r?;
+        }
+    }
+
+    let listener = TcpListener::bind(&cfg.listen)
+        .await
+        .map_err(|source| ServeError::Bind {
+            addr: cfg.listen.clone(),
+            source,
+        })?;
+    let local = listener.local_addr().map_err(|source| ServeError::Bind {
+        addr: cfg.listen.clone(),
+        source,
+    })?;
+    emit("listening", json!({ "data_addr": local.to_string() }));
+    info!(listen = %local, model = %cfg.model.display(), workers = cfg.workers, "edge ready");
+    a2uav_common::daemon::notify_ready();
+
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let mut conns = JoinSet::new();
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            r = listener.accept() => match r {
+                Ok((stream, peer)) => {
+                    let _ = stream.set_nodelay(true);
+                    conns.spawn(connection(stream, peer, cfg.limits, job_tx.clone(), accounting.clone(), stop_rx.clone()));
+                }
+                Err(e) => warn!(error = %e, "accept failed"),
+            },
+            Some(()) = report_requests.recv() => {
+                let r = lock(&accounting).report();
+                eprint!("{}", r.table());
+                write_report(cfg.report.as_ref(), &r);
+            }
+            () = &mut shutdown => break,
+        }
+        while conns.try_join_next().is_some() {}
+    }
+    a2uav_common::daemon::notify_stopping();
+    drop(listener);
+    // Let open connections finish the frames in flight, then close them.
+    let drain = async { while conns.join_next().await.is_some() {} };
+    if tokio::time::timeout(cfg.drain, drain).await.is_err() {
+        let _ = stop_tx.send(true);
+        while conns.join_next().await.is_some() {}
+    }
+    drop(job_tx);
+    // Workers finish every queued job, then see the closed queue and exit.
+    tokio::task::spawn_blocking(move || {
+        for w in workers {
+            let _ = w.join();
+        }
+    })
+    .await
+    .ok();
+    let report = lock(&accounting).report();
+    write_report(cfg.report.as_ref(), &report);
+    Ok(report)
+}
+
+fn write_report(path: Option<&PathBuf>, report: &Report) {
+    let Some(path) = path else { return };
+    let text = serde_json::to_string_pretty(report).unwrap_or_default();
+    let tmp = path.with_extension("json.tmp");
+    if let Err(e) = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path)) {
+        warn!(path = %path.display(), error = %e, "cannot write report");
+    }
+}
+
+async fn connection(
+    stream: TcpStream,
+    peer: SocketAddr,
+    limits: Limits,
+    jobs: mpsc::Sender<Job>,
+    accounting: SharedAccounting,
+    mut stop: watch::Receiver<bool>,
+) {
+    info!(%peer, "UAV connected");
+    let mut reader = FrameReader::new(stream, limits);
+    loop {
+        let next = tokio::select! {
+            r = reader.next_frame() => r,
+            _ = stop.changed() => return,
+        };
+        match next {
+            Ok(Some(frame)) => {
+                let arrival_us = now_us();
+                match decode(&frame, &limits) {
+                    Ok(task) => {
+                        debug!(%peer, origin = task.header.origin_uav, id = task.header.task_id, "task");
+                        let job = Job {
+                            header: task.header,
+                            payload: task.payload,
+                            arrival_us,
+                        };
+                        if jobs.send(job).await.is_err() {
+                            return;
+                        }
+                    }
+                    Err(e) => {
+                        warn!(%peer, error = %e, "malformed task frame; closing connection");
+                        lock(&accounting).bad_connection();
+                        return;
+                    }
+                }
+            }
+            Ok(None) => {
+                info!(%peer, "UAV disconnected");
+                return;
+            }
+            Err(e) => {
+                warn!(%peer, error = %e, "closing connection");
+                lock(&accounting).bad_connection();
+                return;
+            }
+        }
+    }
+}
+
+fn worker(
+    model: &std::path::Path,
+    intra_threads: usize,
+    max_batch: usize,
+    jobs: &Arc<Mutex<mpsc::Receiver<Job>>>,
+    accounting: &SharedAccounting,
+    ready: &mpsc::Sender<Result<(), ClassifierError>>,
+) {
+    let mut clf = match Classifier::load(model, intra_threads) {
+        Ok(c) => {
+            let _ = ready.blocking_send(Ok(()));
+            c
+        }
+        Err(e) => {
+            let _ = ready.blocking_send(Err(e));
+            return;
+        }
+    };
+    let mut batch = Vec::with_capacity(max_batch);
+    loop {
+        {
+            let mut rx = jobs.lock().unwrap_or_else(PoisonError::into_inner);
+            match rx.blocking_recv() {
+                Some(j) => batch.push(j),
+                None => return,
+            }
+            while batch.len() < max_batch {
+                match rx.try_recv() {
+                    Ok(j) => batch.push(j),
+                    Err(_) => break,
+                }
+            }
+        }
+        let payloads: Vec<&[u8]> = batch.iter().map(|j| j.payload.as_slice()).collect();
+        let preds = clf.classify_jpegs(&payloads);
+        let completion_us = now_us();
+        let mut acc = lock(accounting);
+        match preds {
+            Ok(preds) => {
+                for (job, pred) in batch.iter().zip(preds) {
+                    if let Err(e) = &pred {
+                        warn!(origin = job.header.origin_uav, id = job.header.task_id, error = %e, "undecodable task");
+                    }
+                    acc.record(&Outcome {
+                        origin_uav: job.header.origin_uav,
+                        target_id: job.header.target_id,
+                        created_us: job.header.created_us,
+                        arrival_us: job.arrival_us,
+                        completion_us,
+                        predicted: pred.ok().map(|p| p.class),
+                        ground_truth: job.header.ground_truth,
+                    });
+                }
+            }
+            Err(e) => {
+                warn!(error = %e, batch = batch.len(), "inference failed; tasks counted as undecodable");
+                for job in &batch {
+                    acc.record(&Outcome {
+                        origin_uav: job.header.origin_uav,
+                        target_id: job.header.target_id,
+                        created_us: job.header.created_us,
+                        arrival_us: job.arrival_us,
+                        completion_us,
+                        predicted: None,
+                        ground_truth: job.header.ground_truth,
+                    });
+                }
+            }
+        }
+        drop(acc);
+        batch.clear();
+    }
+}

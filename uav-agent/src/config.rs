@@ -1,0 +1,285 @@
+//! Agent configuration: an optional TOML file, overridden field by field by
+//! command-line flags, resolved against the fleet file into one
+//! [`AgentConfig`]. Relative paths in the TOML are relative to that file.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml};
+use a2uav_common::fleet::{Fleet, NextHop, Role, UavEntry};
+use a2uav_common::uav_to_edge::Limits;
+use clap::Args;
+use serde::Deserialize;
+
+/// Settings that may come from `agent.toml` or from flags (flags win).
+#[derive(Args, Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentSettings {
+    /// This UAV's id (its `[[uav]]` entry in the fleet file; MAVLink system id).
+    #[arg(long)]
+    pub id: Option<u32>,
+    /// Fleet TOML: every UAV's role, next hop and level.
+    #[arg(long, env = "A2UAV_FLEET")]
+    pub fleet: Option<PathBuf>,
+    /// Scenarios TOML (the paper's six ship in config/scenarios.toml).
+    #[arg(long)]
+    pub scenarios: Option<PathBuf>,
+    /// Folder of ImageNet-style `nXXXXXXXX_*.JPEG` images to replay; without
+    /// it a watcher sends a synthetic test pattern.
+    #[arg(long, env = "A2UAV_DATASET")]
+    pub dataset: Option<PathBuf>,
+    /// Label map TSV (index, wnid, name) for ground-truth class indices.
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// Frames per second a watcher generates (default 24).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Stop generating after this many tasks (default: until shutdown).
+    #[arg(long)]
+    pub tasks: Option<u64>,
+    /// Seed for dataset sampling (default: the UAV id).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Capacity of the upstream queue, in tasks (default 64).
+    #[arg(long)]
+    pub queue: Option<usize>,
+    /// Largest task payload accepted from a child, in bytes (default 4 MiB).
+    #[arg(long)]
+    pub max_payload: Option<usize>,
+    /// How long to keep sending after SIGTERM, in ms (default 3000).
+    #[arg(long)]
+    pub flush_timeout_ms: Option<u64>,
+    /// Next hop address, overriding the one the fleet file implies.
+    #[arg(long)]
+    pub upstream: Option<String>,
+    /// Relay listener address, overriding the fleet file's `data_addr`.
+    #[arg(long)]
+    pub listen: Option<String>,
+    /// Test-pattern frame size `[width, height]` (default 640x480).
+    #[arg(skip)]
+    pub pattern_size: Option<[u32; 2]>,
+}
+
+impl Validate for AgentSettings {
+    fn validate(&self) -> Result<(), FieldError> {
+        if let Some(fps) = self.fps {
+            if !(fps > 0.0 && fps <= 240.0) {
+                return Err(FieldError::new(
+                    "fps",
+                    format!("expected 0 < fps <= 240, got {fps}"),
+                ));
+            }
+        }
+        if self.queue == Some(0) {
+            return Err(FieldError::new(
+                "queue",
+                "expected a capacity of at least 1 task",
+            ));
+        }
+        if self.max_payload.is_some_and(|m| m < 1024) {
+            return Err(FieldError::new(
+                "max_payload",
+                "expected at least 1024 bytes",
+            ));
+        }
+        if let Some([w, h]) = self.pattern_size {
+            if w == 0 || h == 0 || w > 8192 || h > 8192 {
+                return Err(FieldError::new(
+                    "pattern_size",
+                    "expected [width, height] in 1..=8192",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl AgentSettings {
+    /// Reads `path` and makes its relative paths relative to the file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let mut s: Self = load_toml(path)?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        for p in [
+            &mut s.fleet,
+            &mut s.scenarios,
+            &mut s.dataset,
+            &mut s.labels,
+        ]
+        .into_iter()
+        .flatten()
+        {
+            if p.is_relative() {
+                *p = dir.join(&*p);
+            }
+        }
+        Ok(s)
+    }
+
+    /// `self` with every unset field taken from `file`.
+    pub fn or(self, file: Self) -> Self {
+        Self {
+            id: self.id.or(file.id),
+            fleet: self.fleet.or(file.fleet),
+            scenarios: self.scenarios.or(file.scenarios),
+            dataset: self.dataset.or(file.dataset),
+            labels: self.labels.or(file.labels),
+            fps: self.fps.or(file.fps),
+            tasks: self.tasks.or(file.tasks),
+            seed: self.seed.or(file.seed),
+            queue: self.queue.or(file.queue),
+            max_payload: self.max_payload.or(file.max_payload),
+            flush_timeout_ms: self.flush_timeout_ms.or(file.flush_timeout_ms),
+            upstream: self.upstream.or(file.upstream),
+            listen: self.listen.or(file.listen),
+            pattern_size: self.pattern_size.or(file.pattern_size),
+        }
+    }
+}
+
+/// What a watcher replays.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SourceSpec {
+    Dataset {
+        folder: PathBuf,
+        scenarios: Option<PathBuf>,
+        labels: PathBuf,
+    },
+    TestPattern {
+        width: u32,
+        height: u32,
+    },
+}
+
+/// Everything the agent needs, checked.
+#[derive(Clone, Debug)]
+pub struct AgentConfig {
+    pub entry: UavEntry,
+    pub fleet: Fleet,
+    pub upstream: String,
+    pub listen: String,
+    pub source: SourceSpec,
+    pub fps: f64,
+    pub tasks: Option<u64>,
+    pub seed: u64,
+    pub queue: usize,
+    pub limits: Limits,
+    pub flush: Duration,
+    pub deadline_us: u64,
+}
+
+/// A configuration that cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentConfigError {
+    #[error(transparent)]
+    File(#[from] ConfigError),
+    #[error("{0}")]
+    Missing(String),
+}
+
+impl AgentConfig {
+    pub fn resolve(s: AgentSettings) -> Result<Self, AgentConfigError> {
+        s.validate().map_err(|e| {
+            AgentConfigError::Missing(format!(
+                "command line: `--{}`: {}",
+                e.field.replace('_', "-"),
+                e.message
+            ))
+        })?;
+        let id = s.id.ok_or_else(|| {
+            AgentConfigError::Missing("no UAV id: pass --id N or set `id` in the agent TOML".into())
+        })?;
+        let fleet_path = s.fleet.clone().ok_or_else(|| {
+            AgentConfigError::Missing(
+                "no fleet file: pass --fleet FILE, set `fleet` or $A2UAV_FLEET".into(),
+            )
+        })?;
+        let fleet: Fleet = load_toml(&fleet_path)?;
+        let entry = fleet.uav(id).cloned().ok_or_else(|| {
+            AgentConfigError::Missing(format!(
+                "{}: no [[uav]] with id = {id}",
+                fleet_path.display()
+            ))
+        })?;
+        let upstream = match (&s.upstream, entry.next_hop) {
+            (Some(u), _) => u.clone(),
+            (None, NextHop::Edge) => fleet.edge.data_addr.clone(),
+            (None, NextHop::Uav(p)) => fleet
+                .uav(p)
+                .map(|u| u.data_addr.clone())
+                .unwrap_or_default(),
+        };
+        let source = match &s.dataset {
+            Some(folder) if entry.role == Role::Watch => SourceSpec::Dataset {
+                folder: folder.clone(),
+                scenarios: s.scenarios.clone(),
+                labels: s.labels.clone().unwrap_or_else(|| {
+                    folder
+                        .parent()
+                        .unwrap_or(Path::new("."))
+                        .join("imagenet-classes.tsv")
+                }),
+            },
+            _ => {
+                let [width, height] = s.pattern_size.unwrap_or([640, 480]);
+                SourceSpec::TestPattern { width, height }
+            }
+        };
+        Ok(Self {
+            listen: s.listen.clone().unwrap_or_else(|| entry.data_addr.clone()),
+            upstream,
+            source,
+            fps: s.fps.unwrap_or(24.0),
+            tasks: s.tasks,
+            seed: s.seed.unwrap_or(u64::from(id)),
+            queue: s.queue.unwrap_or(64),
+            limits: Limits {
+                max_payload: s.max_payload.unwrap_or(4 << 20),
+                ..Limits::default()
+            },
+            flush: Duration::from_millis(s.flush_timeout_ms.unwrap_or(3000)),
+            deadline_us: fleet.deadline_ms * 1000,
+            entry,
+            fleet,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_override_file() {
+        let file = AgentSettings {
+            id: Some(1),
+            fps: Some(10.0),
+            ..AgentSettings::default()
+        };
+        let cli = AgentSettings {
+            fps: Some(5.0),
+            ..AgentSettings::default()
+        };
+        let merged = cli.or(file);
+        assert_eq!(merged.id, Some(1));
+        assert_eq!(merged.fps, Some(5.0));
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let s = AgentSettings {
+            fps: Some(0.0),
+            ..AgentSettings::default()
+        };
+        assert_eq!(s.validate().unwrap_err().field, "fps");
+        let err = a2uav_common::config::parse_toml::<AgentSettings>(
+            Path::new("agent.toml"),
+            "fps = \"fast\"",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.starts_with("agent.toml:") && err.contains("fps"),
+            "{err}"
+        );
+    }
+}

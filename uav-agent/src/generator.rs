@@ -1,0 +1,94 @@
+//! A watcher's task generator: frames from the source, JPEG at the assigned
+//! level, stamped at capture, queued for the uplink.
+//!
+//! Runs on its own thread because encoding is CPU work. Paced at the
+//! configured frame rate without drift (`next += period`, never catching up
+//! with a burst after a stall), optionally stopping after a fixed number of
+//! tasks, as the paper's experiments do (500 per target).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use a2uav_common::CompressionLevel;
+use a2uav_common::clock::now_us;
+use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
+use tokio::sync::mpsc;
+use tracing::warn;
+
+use crate::encoder::JpegEncoder;
+use crate::source::FrameSource;
+use crate::stats::{DropReason, StatsHandle};
+use crate::uplink::QueuedTask;
+
+#[derive(Debug, Clone)]
+pub struct GeneratorConfig {
+    pub uav_id: u32,
+    pub target_id: u32,
+    pub scenario: String,
+    pub level: CompressionLevel,
+    pub fps: f64,
+    /// Stop after this many tasks (`None` = until shutdown).
+    pub tasks: Option<u64>,
+}
+
+/// Generates tasks until `stop` is set, the task budget is spent or the
+/// queue closes. Returns how many tasks were created.
+pub fn run(
+    cfg: &GeneratorConfig,
+    source: &mut dyn FrameSource,
+    tx: &mpsc::Sender<QueuedTask>,
+    stop: &Arc<AtomicBool>,
+    stats: &StatsHandle,
+) -> u64 {
+    let mut encoder = match JpegEncoder::new() {
+        Ok(e) => e,
+        Err(e) => {
+            warn!(error = %e, "cannot start the JPEG encoder; generating nothing");
+            return 0;
+        }
+    };
+    let period = Duration::from_secs_f64(1.0 / cfg.fps);
+    let mut next = Instant::now();
+    let mut created = 0u64;
+    while !stop.load(Ordering::Relaxed) && cfg.tasks.is_none_or(|n| created < n) {
+        let frame = source.next_frame();
+        let created_us = now_us();
+        let task_id = created;
+        created += 1;
+        stats.update(|s| s.generated += 1);
+        let payload = match encoder.encode(frame.image, cfg.level) {
+            Ok(p) => p,
+            Err(e) => {
+                warn!(error = %e, task_id, "encode failed");
+                stats.drop_task(DropReason::EncodeFailed);
+                continue;
+            }
+        };
+        let frame = encode(&Task {
+            header: TaskHeader {
+                task_id,
+                origin_uav: cfg.uav_id,
+                target_id: cfg.target_id,
+                level: cfg.level,
+                created_us,
+                scenario: cfg.scenario.clone(),
+                ground_truth: frame.ground_truth,
+            },
+            payload,
+        });
+        // Blocks while the queue is full: backpressure from the link.
+        if tx.blocking_send(QueuedTask { frame, created_us }).is_err() {
+            stats.drop_task(DropReason::Shutdown);
+            break;
+        }
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else {
+            next = now;
+        }
+    }
+    created
+}

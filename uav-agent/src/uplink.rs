@@ -1,0 +1,171 @@
+//! The link to this UAV's next hop: one TCP connection, re-established with
+//! exponential backoff, fed by a bounded queue.
+//!
+//! The queue is the only buffer between the sources (own camera, children)
+//! and the radio. It is bounded, so a slow link pushes back on producers
+//! instead of growing memory; a task whose deadline Δ has passed by the
+//! time it reaches the head is dropped and counted, because sending it
+//! would only spend bandwidth other tasks could still use.
+
+use std::time::Duration;
+
+use a2uav_common::deadline::on_time;
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpStream;
+use tokio::sync::{mpsc, watch};
+use tokio::time::{Instant, sleep_until, timeout};
+use tracing::{debug, info, warn};
+
+use crate::stats::{DropReason, StatsHandle};
+use a2uav_common::clock::now_us;
+
+/// A frame waiting to go upstream.
+#[derive(Debug)]
+pub struct QueuedTask {
+    pub frame: Vec<u8>,
+    pub created_us: u64,
+}
+
+/// Reconnect delays: 100 ms doubling to 5 s.
+#[derive(Clone, Copy, Debug)]
+pub struct Backoff {
+    next: Duration,
+}
+
+impl Backoff {
+    const FIRST: Duration = Duration::from_millis(100);
+    const MAX: Duration = Duration::from_secs(5);
+
+    pub fn new() -> Self {
+        Self { next: Self::FIRST }
+    }
+
+    /// The delay to wait now; the following one doubles, up to 5 s.
+    pub fn next_delay(&mut self) -> Duration {
+        let d = self.next;
+        self.next = (self.next * 2).min(Self::MAX);
+        d
+    }
+
+    pub fn reset(&mut self) {
+        self.next = Self::FIRST;
+    }
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct UplinkConfig {
+    /// `host:port` of the next hop's task listener.
+    pub upstream: String,
+    pub deadline_us: u64,
+    /// How long to keep sending after shutdown begins.
+    pub flush: Duration,
+}
+
+/// Sends queued frames upstream until the queue closes (every producer
+/// gone) or, once `stop` is raised, the flush time runs out. Whatever is
+/// still queued then is counted as dropped for shutdown.
+pub async fn run(
+    cfg: UplinkConfig,
+    mut rx: mpsc::Receiver<QueuedTask>,
+    mut stop: watch::Receiver<bool>,
+    stats: StatsHandle,
+) {
+    let mut conn: Option<TcpStream> = None;
+    let mut backoff = Backoff::new();
+    // Far future until shutdown starts.
+    let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
+    let mut stopping = false;
+    'tasks: loop {
+        let task = tokio::select! {
+            t = rx.recv() => match t { Some(t) => t, None => break 'tasks },
+            _ = stop.changed(), if !stopping => {
+                stopping = true;
+                hard_stop = Instant::now() + cfg.flush;
+                continue;
+            }
+            () = sleep_until(hard_stop) => break 'tasks,
+        };
+        loop {
+            if !on_time(task.created_us, now_us(), cfg.deadline_us) {
+                stats.drop_task(DropReason::Expired);
+                continue 'tasks;
+            }
+            if conn.is_none() {
+                match timeout(Duration::from_secs(2), TcpStream::connect(&cfg.upstream)).await {
+                    Ok(Ok(s)) => {
+                        let _ = s.set_nodelay(true);
+                        info!(upstream = %cfg.upstream, "connected to next hop");
+                        backoff.reset();
+                        conn = Some(s);
+                    }
+                    Ok(Err(e)) => {
+                        let d = backoff.next_delay();
+                        debug!(upstream = %cfg.upstream, error = %e, retry_in = ?d, "next hop unreachable");
+                        if Instant::now() + d >= hard_stop {
+                            stats.drop_task(DropReason::Shutdown);
+                            break 'tasks;
+                        }
+                        tokio::time::sleep(d).await;
+                        continue;
+                    }
+                    Err(_) => {
+                        debug!(upstream = %cfg.upstream, "connect timed out");
+                        continue;
+                    }
+                }
+            }
+            let Some(stream) = conn.as_mut() else {
+                continue;
+            };
+            let wrote = tokio::select! {
+                r = stream.write_all(&task.frame) => Some(r),
+                () = sleep_until(hard_stop) => None,
+            };
+            match wrote {
+                Some(Ok(())) => {
+                    stats.update(|s| {
+                        s.sent += 1;
+                        s.bytes_sent += task.frame.len() as u64;
+                    });
+                    continue 'tasks;
+                }
+                Some(Err(e)) => {
+                    warn!(upstream = %cfg.upstream, error = %e, "lost the next hop; reconnecting");
+                    stats.update(|s| s.reconnects += 1);
+                    conn = None;
+                }
+                None => {
+                    stats.drop_task(DropReason::Shutdown);
+                    break 'tasks;
+                }
+            }
+        }
+    }
+    rx.close();
+    while rx.try_recv().is_ok() {
+        stats.drop_task(DropReason::Shutdown);
+    }
+    if let Some(mut s) = conn {
+        let _ = timeout(Duration::from_millis(500), s.shutdown()).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_to_a_cap_and_resets() {
+        let mut b = Backoff::new();
+        let ms: Vec<u128> = (0..8).map(|_| b.next_delay().as_millis()).collect();
+        assert_eq!(ms, vec![100, 200, 400, 800, 1600, 3200, 5000, 5000]);
+        b.reset();
+        assert_eq!(b.next_delay().as_millis(), 100);
+    }
+}

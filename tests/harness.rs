@@ -1,1 +1,235 @@
-//! harness
+//! Helpers for tests that run the real `a2uav-edge` and `a2uav-agent`
+//! binaries on loopback: start a daemon, read its JSON events from stdout,
+//! wait for readiness by event (never a fixed sleep), stop it with SIGTERM,
+//! and kill whatever is left in `Drop`.
+//!
+//! The binaries are the ones `cargo test --workspace` builds next to the
+//! test executable (`target/<profile>/`).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    missing_debug_implementations
+)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .canonicalize()
+        .unwrap()
+}
+
+/// `../shared/datasets`, or `$A2UAV_DATASETS`.
+pub fn datasets() -> PathBuf {
+    std::env::var_os("A2UAV_DATASETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo().join("../shared/datasets"))
+}
+
+/// A built binary of the workspace.
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().and_then(Path::parent).unwrap();
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} not built: run `cargo test --workspace` (it builds every binary)",
+        path.display()
+    );
+    path
+}
+
+/// A scratch directory removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("a2uav-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        Self(p)
+    }
+
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A running daemon.
+pub struct Daemon {
+    pub name: String,
+    child: Option<Child>,
+    events: mpsc::Receiver<Value>,
+    seen: Vec<Value>,
+    log: PathBuf,
+}
+
+impl Daemon {
+    /// Starts `bin` with `args`; stderr (the tracing log) goes to `log_dir`.
+    pub fn start(
+        name: &str,
+        bin: &Path,
+        args: &[String],
+        log_dir: &Path,
+        env: &[(&str, String)],
+    ) -> Self {
+        let log = log_dir.join(format!("{name}.log"));
+        let stderr = std::fs::File::create(&log).unwrap();
+        let mut cmd = Command::new(bin);
+        cmd.args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(stderr)
+            .env("RUST_LOG", "info")
+            .env("NO_COLOR", "1");
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let mut child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
+        let stdout = child.stdout.take().unwrap();
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if let Ok(v) = serde_json::from_str::<Value>(&line)
+                    && tx.send(v).is_err()
+                {
+                    break;
+                }
+            }
+        });
+        Self {
+            name: name.to_owned(),
+            child: Some(child),
+            events: rx,
+            seen: Vec::new(),
+            log,
+        }
+    }
+
+    /// Waits for the first event called `event` (seen before or arriving).
+    pub fn wait_event(&mut self, event: &str, timeout: Duration) -> Value {
+        if let Some(v) = self.seen.iter().find(|v| v["event"] == event) {
+            return v.clone();
+        }
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.events.recv_timeout(left) {
+                Ok(v) => {
+                    self.seen.push(v.clone());
+                    if v["event"] == event {
+                        return v;
+                    }
+                }
+                Err(_) => panic!(
+                    "{}: no `{event}` event within {timeout:?}; log:\n{}",
+                    self.name,
+                    self.log_text()
+                ),
+            }
+        }
+    }
+
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Sends SIGTERM and waits for the exit (killing after `timeout`).
+    pub fn terminate(&mut self, timeout: Duration) -> ExitStatus {
+        let child = self.child.as_mut().expect("already stopped");
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(child.id().to_string())
+            .status();
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                self.child = None;
+                // Collect the remaining events (the reader thread sees EOF).
+                while let Ok(v) = self.events.recv_timeout(Duration::from_secs(2)) {
+                    self.seen.push(v);
+                }
+                return status;
+            }
+            if Instant::now() > deadline {
+                let _ = child.kill();
+                panic!(
+                    "{} ignored SIGTERM for {timeout:?}; log:\n{}",
+                    self.name,
+                    self.log_text()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Every event seen so far named `event`.
+    pub fn events_named(&self, event: &str) -> Vec<Value> {
+        self.seen
+            .iter()
+            .filter(|v| v["event"] == event)
+            .cloned()
+            .collect()
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The environment a daemon needs to find ONNX Runtime and the model.
+pub fn model_env() -> Vec<(&'static str, String)> {
+    let mut env = Vec::new();
+    for k in ["ORT_DYLIB_PATH", "A2UAV_HOME"] {
+        if let Ok(v) = std::env::var(k) {
+            env.push((k, v));
+        }
+    }
+    env
+}
+
+/// Starts an edge on an ephemeral loopback port; returns it and its address.
+pub fn start_edge(dir: &TempDir, extra: &[&str]) -> (Daemon, String) {
+    let mut args: Vec<String> = vec![
+        "serve".into(),
+        "--listen".into(),
+        "127.0.0.1:0".into(),
+        "--model".into(),
+        repo()
+            .join("config/models/efficientnet-lite0.toml")
+            .display()
+            .to_string(),
+        "--report".into(),
+        dir.path("report.json").display().to_string(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let mut edge = Daemon::start("edge", &bin("a2uav-edge"), &args, &dir.0, &model_env());
+    let ev = edge.wait_event("listening", Duration::from_secs(60));
+    let addr = ev["data_addr"].as_str().unwrap().to_owned();
+    (edge, addr)
+}

@@ -1,1 +1,275 @@
+//! The whole data plane on loopback: a real edge and four real agents (two
+//! relays, two watchers; a 2-hop tree), replaying the shared ImageNet sample
+//! for two scenarios at two compression levels.
+//!
+//! Asserts that every generated task is accounted for (delivered at the
+//! edge or dropped with a reason at some UAV), that the accuracy the edge
+//! reports matches the offline accuracy of the same images at the same
+//! level, and that every process exits cleanly on SIGTERM.
+//!
+//! Needs `deploy/setup.sh` (ONNX Runtime + model) and the shared dataset.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::time::Duration;
+
+use a2uav_agent::encoder::JpegEncoder;
+use a2uav_common::CompressionLevel;
+use a2uav_common::config::load_toml;
+use a2uav_common::labels::wnid_of_file_name;
+use a2uav_common::scenario::Scenarios;
+use a2uav_edge::classifier::Classifier;
+use a2uav_tests::{Daemon, TempDir, bin, datasets, repo, start_edge};
+use serde_json::Value;
+
+const TASKS: u64 = 40;
+
+struct Watcher {
+    id: u32,
+    relay: u32,
+    target: u32,
+    scenario: &'static str,
+    level: u32,
+}
+
+const WATCHERS: [Watcher; 2] = [
+    Watcher {
+        id: 3,
+        relay: 1,
+        target: 1,
+        scenario: "maritime",
+        level: 10,
+    },
+    Watcher {
+        id: 4,
+        relay: 2,
+        target: 2,
+        scenario: "wildlife",
+        level: 60,
+    },
+];
+
+fn fleet_toml() -> String {
+    let mut s = String::from("deadline_ms = 1000\n[edge]\ndata_addr = \"127.0.0.1:1\"\n");
+    for relay in [1, 2] {
+        s += &format!(
+            "[[uav]]\nid = {relay}\ndata_addr = \"127.0.0.1:0\"\nnext_hop = \"edge\"\nrole = \"relay\"\n"
+        );
+    }
+    for w in &WATCHERS {
+        s += &format!(
+            "[[uav]]\nid = {}\ndata_addr = \"127.0.0.1:0\"\nnext_hop = {}\nrole = \"watch\"\ntarget = {}\nscenario = \"{}\"\nlevel = {}\n",
+            w.id, w.relay, w.target, w.scenario, w.level
+        );
+    }
+    s
+}
+
+/// Per-image (class index, correct?) of a scenario's images at `level`,
+/// computed the way the agent and edge do it but without any network.
+fn offline_correct(clf: &mut Classifier, scenario: &str, level: u32) -> Vec<(u16, bool)> {
+    let scenarios: Scenarios = load_toml(&repo().join("config/scenarios.toml")).unwrap();
+    let classes = scenarios.classes(scenario).unwrap().unwrap().to_vec();
+    let mut enc = JpegEncoder::new().unwrap();
+    let mut out = Vec::new();
+    let mut paths: Vec<_> = std::fs::read_dir(datasets().join("imagenet-sample"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    paths.sort();
+    for p in paths {
+        let name = p.file_name().unwrap().to_str().unwrap().to_owned();
+        let Some(wnid) = wnid_of_file_name(&name) else {
+            continue;
+        };
+        if !classes.iter().any(|c| c == wnid) {
+            continue;
+        }
+        let img = image::open(&p).unwrap().to_rgb8();
+        let jpeg = enc
+            .encode(&img, CompressionLevel::new(level).unwrap())
+            .unwrap();
+        let pred = clf.classify_jpegs(&[&jpeg]).unwrap().remove(0).unwrap();
+        let truth = clf.labels().class_of(wnid).unwrap();
+        out.push((truth, pred.class == truth));
+    }
+    assert!(!out.is_empty(), "no images for {scenario}");
+    out
+}
+
+fn dropped_total(stats: &Value) -> u64 {
+    stats["dropped"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum()
+}
+
+#[test]
+fn two_hop_fleet_accounts_for_every_task() {
+    let dir = TempDir::new("loopback");
+    let fleet = dir.path("fleet.toml");
+    std::fs::write(&fleet, fleet_toml()).unwrap();
+    let fleet_arg = fleet.display().to_string();
+
+    let (mut edge, edge_addr) = start_edge(&dir, &["--fleet", &fleet_arg, "--max-batch", "8"]);
+
+    let agent = bin("a2uav-agent");
+    let common = |id: u32, upstream: &str| -> Vec<String> {
+        vec![
+            "--fleet".into(),
+            fleet_arg.clone(),
+            "--id".into(),
+            id.to_string(),
+            "--upstream".into(),
+            upstream.into(),
+        ]
+    };
+    let mut relays = Vec::new();
+    let mut relay_addr = std::collections::HashMap::new();
+    for id in [1u32, 2] {
+        let mut d = Daemon::start(
+            &format!("uav{id}"),
+            &agent,
+            &common(id, &edge_addr),
+            &dir.0,
+            &[],
+        );
+        let ev = d.wait_event("listening", Duration::from_secs(30));
+        relay_addr.insert(id, ev["data_addr"].as_str().unwrap().to_owned());
+        relays.push(d);
+    }
+    let mut watchers = Vec::new();
+    for w in &WATCHERS {
+        let mut args = common(w.id, &relay_addr[&w.relay]);
+        args.extend(
+            [
+                "--dataset",
+                &datasets().join("imagenet-sample").display().to_string(),
+                "--labels",
+                &datasets()
+                    .join("imagenet-classes.tsv")
+                    .display()
+                    .to_string(),
+                "--scenarios",
+                &repo().join("config/scenarios.toml").display().to_string(),
+                "--tasks",
+                &TASKS.to_string(),
+                "--fps",
+                "20",
+            ]
+            .map(String::from),
+        );
+        let mut d = Daemon::start(&format!("uav{}", w.id), &agent, &args, &dir.0, &[]);
+        d.wait_event("listening", Duration::from_secs(30));
+        watchers.push(d);
+    }
+    for d in &mut watchers {
+        let done = d.wait_event("generation_done", Duration::from_secs(120));
+        assert_eq!(done["generated"], TASKS);
+    }
+
+    // Stop leaves first so every hop can drain what its children sent.
+    let mut stats = Vec::new();
+    for d in watchers.iter_mut().chain(relays.iter_mut()) {
+        let status = d.terminate(Duration::from_secs(20));
+        assert!(
+            status.success(),
+            "{} exited with {status}; log:\n{}",
+            d.name,
+            d.log_text()
+        );
+        let ev = d.events_named("stats");
+        assert_eq!(ev.len(), 1, "{}: one stats event", d.name);
+        stats.push(ev[0]["stats"].clone());
+    }
+    let status = edge.terminate(Duration::from_secs(60));
+    assert!(
+        status.success(),
+        "edge exited with {status}; log:\n{}",
+        edge.log_text()
+    );
+    let report = edge
+        .events_named("report")
+        .pop()
+        .expect("edge report event");
+    let on_disk: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        on_disk["overall"], report["overall"],
+        "report file and event agree"
+    );
+
+    // Every task is delivered or dropped with a reason, and nothing else.
+    let generated: u64 = stats.iter().map(|s| s["generated"].as_u64().unwrap()).sum();
+    let dropped: u64 = stats.iter().map(dropped_total).sum();
+    let delivered = report["overall"]["delivered"].as_u64().unwrap();
+    assert_eq!(generated, 2 * TASKS);
+    assert_eq!(
+        delivered + dropped,
+        generated,
+        "delivered {delivered} + dropped {dropped} != generated {generated}; stats {stats:?}"
+    );
+    assert_eq!(report["bad_connections"], 0);
+    // Relays forwarded what they received.
+    for s in &stats[2..] {
+        assert_eq!(
+            s["relayed_in"].as_u64().unwrap(),
+            s["sent"].as_u64().unwrap() + dropped_total(s),
+            "relay {s}"
+        );
+    }
+
+    // Accuracy at the edge matches the offline accuracy of the same images
+    // at the same level, within sampling error (tasks sample images uniformly).
+    let mut clf =
+        Classifier::load(&repo().join("config/models/efficientnet-lite0.toml"), 0).unwrap();
+    for w in &WATCHERS {
+        let per_image = offline_correct(&mut clf, w.scenario, w.level);
+        let p = per_image.iter().filter(|(_, c)| *c).count() as f64 / per_image.len() as f64;
+        let c = &report["per_uav"][w.id.to_string()];
+        let n = c["labelled"].as_u64().unwrap() as f64;
+        assert!(
+            n >= TASKS as f64 * 0.9,
+            "UAV {}: only {n} labelled tasks arrived",
+            w.id
+        );
+        let observed = c["correct"].as_u64().unwrap() as f64 / n;
+        let tol = 4.0 * (p * (1.0 - p) / n).sqrt() + 1e-9;
+        eprintln!(
+            "UAV {} ({}, level {}): edge accuracy {observed:.3}, offline {p:.3} over {} images, tol {tol:.3}",
+            w.id,
+            w.scenario,
+            w.level,
+            per_image.len()
+        );
+        assert!(
+            (observed - p).abs() <= tol,
+            "UAV {}: edge accuracy {observed:.3} vs offline {p:.3} (tolerance {tol:.3})",
+            w.id
+        );
+        assert_eq!(
+            report["per_target"][w.target.to_string()]["delivered"],
+            c["delivered"]
+        );
+        // Encoding is deterministic and the sample has one image per class,
+        // so per class the edge must agree with the offline answer exactly.
+        for (class, correct) in &per_image {
+            let pc = &report["per_class"][class.to_string()];
+            if pc.is_null() {
+                continue; // not sampled
+            }
+            let expect = if *correct {
+                pc["labelled"].clone()
+            } else {
+                Value::from(0)
+            };
+            assert_eq!(
+                pc["correct"], expect,
+                "class {class} at level {}: {pc}",
+                w.level
+            );
+        }
+    }
+}

@@ -76,6 +76,13 @@ impl Counts {
     }
 }
 
+/// Top-1 tally for one ground-truth class.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct ClassCounts {
+    pub labelled: u64,
+    pub correct: u64,
+}
+
 /// Latency summary in milliseconds.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Latency {
@@ -105,6 +112,7 @@ pub struct Accounting {
     overall: Counts,
     per_target: BTreeMap<u32, Counts>,
     per_uav: BTreeMap<u32, Counts>,
+    per_class: BTreeMap<u16, ClassCounts>,
     arrival: Histogram<u64>,
     completion: Histogram<u64>,
     bad_connections: u64,
@@ -119,6 +127,8 @@ pub struct Report {
     pub accuracy: Option<f64>,
     pub per_target: BTreeMap<u32, Counts>,
     pub per_uav: BTreeMap<u32, Counts>,
+    /// Top-1 per ground-truth class index: which classes suffer from compression.
+    pub per_class: BTreeMap<u16, ClassCounts>,
     /// Creation → arrival at the edge.
     pub arrival_latency: Latency,
     /// Creation → end of inference.
@@ -140,6 +150,7 @@ impl Accounting {
             overall: Counts::default(),
             per_target: BTreeMap::new(),
             per_uav: BTreeMap::new(),
+            per_class: BTreeMap::new(),
             arrival: hist(),
             completion: hist(),
             bad_connections: 0,
@@ -155,6 +166,11 @@ impl Accounting {
         self.overall.add(ok, o);
         self.per_target.entry(o.target_id).or_default().add(ok, o);
         self.per_uav.entry(o.origin_uav).or_default().add(ok, o);
+        if let (Some(pred), Some(gt)) = (o.predicted, o.ground_truth) {
+            let c = self.per_class.entry(gt).or_default();
+            c.labelled += 1;
+            c.correct += u64::from(pred == gt);
+        }
         self.arrival
             .saturating_record(o.arrival_us.saturating_sub(o.created_us).max(1));
         self.completion
@@ -173,6 +189,7 @@ impl Accounting {
             overall: self.overall.clone(),
             per_target: self.per_target.clone(),
             per_uav: self.per_uav.clone(),
+            per_class: self.per_class.clone(),
             arrival_latency: summarize(&self.arrival),
             completion_latency: summarize(&self.completion),
             bad_connections: self.bad_connections,
@@ -284,6 +301,13 @@ mod tests {
         assert_eq!(r.accuracy, Some(2.0 / 3.0));
         assert_eq!(r.per_uav[&1].accomplished, 1);
         assert_eq!(r.per_target[&20].delivered, 2);
+        assert_eq!(
+            r.per_class[&3],
+            ClassCounts {
+                labelled: 3,
+                correct: 2
+            }
+        );
         assert!(r.table().contains("target 10"));
     }
 

@@ -10,6 +10,7 @@
 //! - [`level`]: the paper's compression level l ∈ 1..=100 (JPEG quality
 //!   101 − l; level 1 is the best quality).
 //! - [`labels`]: ImageNet wnid ↔ class index, and dataset file naming.
+//! - [`qtable`]: the A²-TA table Q(s, l) the analyzer writes and planners read.
 //! - [`scenario`]: the paper's application scenarios (sets of classes).
 //! - [`fleet`]: the static fleet description (who watches what, who relays
 //!   to whom) and its validation as a tree rooted at the edge.
@@ -31,6 +32,7 @@ pub mod events;
 pub mod fleet;
 pub mod labels;
 pub mod level;
+pub mod qtable;
 pub mod scenario;
 pub mod uav_to_edge;
 

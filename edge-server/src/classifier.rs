@@ -247,27 +247,35 @@ impl Classifier {
         Ok(logits.chunks_exact(classes).map(top1).collect())
     }
 
-    /// Decodes, preprocesses and classifies a batch of JPEGs. An image that
-    /// fails to decode gets its own error; the rest are still classified.
+    /// Decodes, preprocesses (in parallel, on the rayon pool) and classifies
+    /// a batch of JPEGs. An image that fails to decode gets its own error;
+    /// the rest are still classified.
     pub fn classify_jpegs(
         &mut self,
         jpegs: &[&[u8]],
     ) -> Result<Vec<Result<Prediction, PreprocessError>>, ClassifierError> {
+        use rayon::prelude::*;
         let len = self.image_len();
         let mut scratch = std::mem::take(&mut self.scratch);
         scratch.clear();
-        let mut slots = Vec::with_capacity(jpegs.len());
-        for jpeg in jpegs {
-            let start = scratch.len();
-            scratch.resize(start + len, 0.0);
-            match jpeg_to_tensor(jpeg, &self.spec, &mut scratch[start..]) {
-                Ok(()) => slots.push(Ok(())),
-                Err(e) => {
-                    scratch.truncate(start);
-                    slots.push(Err(e));
+        scratch.resize(jpegs.len() * len, 0.0);
+        let spec = &self.spec;
+        let slots: Vec<Result<(), PreprocessError>> = scratch
+            .par_chunks_mut(len.max(1))
+            .zip(jpegs.par_iter())
+            .map(|(out, jpeg)| jpeg_to_tensor(jpeg, spec, out))
+            .collect();
+        // Compact the good tensors to the front, in order.
+        let mut good = 0;
+        for (i, slot) in slots.iter().enumerate() {
+            if slot.is_ok() {
+                if i != good {
+                    scratch.copy_within(i * len..(i + 1) * len, good * len);
                 }
+                good += 1;
             }
         }
+        scratch.truncate(good * len);
         let preds = self.classify_tensors(&scratch);
         self.scratch = scratch;
         let mut preds = preds?.into_iter();

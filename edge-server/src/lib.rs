@@ -1,14 +1,18 @@
 //! The A²-UAV edge server σ.
 //!
+//! - [`analyzer`]: A²-TA, the Q(s, l) table (`a2uav-edge analyze`).
+//! - [`plots`]: Fig. 3 style plots of Q tables.
 //! - [`serve`]: task listener + inference worker pool (`a2uav-edge serve`).
 //! - [`report`]: accomplished-task accounting (paper, Definition 2).
 //! - [`classifier`]: ONNX Runtime session (`ort`, loaded dynamically).
 //! - [`preprocess`]: JPEG → normalised CHW tensor.
 //! - [`model`]: the model TOML shared by the inference worker and A²-TA.
 //! - [`config`]: `edge.toml` + flags.
+pub mod analyzer;
 pub mod classifier;
 pub mod config;
 pub mod model;
+pub mod plots;
 pub mod preprocess;
 pub mod report;
 pub mod serve;

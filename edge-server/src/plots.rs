@@ -1,0 +1,173 @@
+//! Plots of Q tables in the style of the paper's Fig. 3: accuracy vs
+//! compression level per scenario (3a), bytes vs level, and one scenario
+//! across several models (3b). Each is written as PNG and SVG.
+
+use std::path::{Path, PathBuf};
+
+use a2uav_common::qtable::QTable;
+use plotters::prelude::*;
+
+type PlotResult = Result<Vec<PathBuf>, String>;
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// One line of a plot: a label and (level, value) points.
+struct Series {
+    label: String,
+    points: Vec<(f64, f64)>,
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    y_label: &str,
+    y_max: f64,
+    series: &[Series],
+) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..100f64, 0f64..y_max)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("compression level (1 = best quality)")
+        .y_desc(y_label)
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (i, s) in series.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| err(&e))?
+            .label(s.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+fn write_both(
+    stem: &Path,
+    title: &str,
+    y_label: &str,
+    y_max: f64,
+    series: &[Series],
+) -> PlotResult {
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    draw(
+        BitMapBackend::new(&png, (900, 560)).into_drawing_area(),
+        title,
+        y_label,
+        y_max,
+        series,
+    )?;
+    draw(
+        SVGBackend::new(&svg, (900, 560)).into_drawing_area(),
+        title,
+        y_label,
+        y_max,
+        series,
+    )?;
+    Ok(vec![png, svg])
+}
+
+/// Fig. 3a (accuracy vs level per scenario) and bytes vs level, into `dir`.
+pub fn scenario_plots(table: &QTable, dir: &Path) -> PlotResult {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let acc: Vec<Series> = table
+        .scenarios
+        .iter()
+        .map(|(name, p)| Series {
+            label: name.clone(),
+            points: p
+                .levels
+                .iter()
+                .map(|e| (f64::from(e.level.get()), 100.0 * e.accuracy))
+                .collect(),
+        })
+        .collect();
+    let bytes: Vec<Series> = table
+        .scenarios
+        .iter()
+        .map(|(name, p)| Series {
+            label: name.clone(),
+            points: p
+                .levels
+                .iter()
+                .map(|e| (f64::from(e.level.get()), e.mean_bytes / 1000.0))
+                .collect(),
+        })
+        .collect();
+    let max_kb = bytes
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .fold(1.0f64, f64::max);
+    let mut out = write_both(
+        &dir.join("accuracy_vs_level"),
+        &format!("Top-1 accuracy vs compression level ({})", table.model),
+        "top-1 accuracy (%)",
+        100.0,
+        &acc,
+    )?;
+    out.extend(write_both(
+        &dir.join("bytes_vs_level"),
+        &format!("Mean JPEG size vs compression level ({})", table.model),
+        "mean size (kB)",
+        max_kb * 1.05,
+        &bytes,
+    )?);
+    Ok(out)
+}
+
+/// Fig. 3b: one scenario's accuracy vs level across several models.
+pub fn model_comparison(tables: &[QTable], scenario: &str, dir: &Path) -> PlotResult {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut series = Vec::new();
+    for t in tables {
+        let p = t
+            .profile(scenario)
+            .map_err(|e| format!("model {}: {e}", t.model))?;
+        series.push(Series {
+            label: t.model.clone(),
+            points: p
+                .levels
+                .iter()
+                .map(|e| (f64::from(e.level.get()), 100.0 * e.accuracy))
+                .collect(),
+        });
+    }
+    write_both(
+        &dir.join(format!("models_{scenario}")),
+        &format!("Top-1 accuracy vs compression level: {scenario}"),
+        "top-1 accuracy (%)",
+        100.0,
+        &series,
+    )
+}

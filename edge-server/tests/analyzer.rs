@@ -1,0 +1,168 @@
+//! A²-TA on the real converted model and the shared ImageNet sample.
+//! Uses every 2nd image and levels 1, 50, 100 to stay within CI time.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+
+use a2uav_common::config::load_toml;
+use a2uav_common::labels::wnid_of_file_name;
+use a2uav_common::qtable::QTable;
+use a2uav_common::scenario::Scenarios;
+use a2uav_edge::analyzer::{AnalyzeError, AnalyzeOptions, analyze, parse_levels};
+use a2uav_edge::classifier::Classifier;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn dataset() -> PathBuf {
+    std::env::var_os("A2UAV_DATASETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo().join("../shared/datasets"))
+        .join("imagenet-sample")
+}
+
+fn classifier() -> Classifier {
+    Classifier::load(&repo().join("config/models/efficientnet-lite0.toml"), 0)
+        .unwrap_or_else(|e| panic!("{e}\n(run deploy/setup.sh first)"))
+}
+
+fn scenarios() -> Scenarios {
+    load_toml(&repo().join("config/scenarios.toml")).unwrap()
+}
+
+/// Top-1 of the original files (no re-encoding) over the same images.
+fn original_accuracy(clf: &mut Classifier, every: usize) -> f64 {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dataset())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    paths.sort();
+    let (mut ok, mut n) = (0, 0);
+    for p in paths.iter().step_by(every) {
+        let wnid = wnid_of_file_name(p.file_name().unwrap().to_str().unwrap())
+            .unwrap()
+            .to_owned();
+        let bytes = std::fs::read(p).unwrap();
+        let pred = clf.classify_jpegs(&[&bytes]).unwrap().remove(0).unwrap();
+        ok += usize::from(Some(pred.class) == clf.labels().class_of(&wnid));
+        n += 1;
+    }
+    ok as f64 / n as f64
+}
+
+#[test]
+fn q_table_on_the_imagenet_sample() {
+    let mut clf = classifier();
+    let dir = std::env::temp_dir().join(format!("a2uav-analyzer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let opts = AnalyzeOptions {
+        dataset: dataset(),
+        scenarios: vec!["all".into(), "maritime".into(), "tools".into()],
+        levels: parse_levels("1,50,100").unwrap(),
+        batch: 3,
+        every: 2,
+        cache: Some(dir.join("cache.jsonl")),
+    };
+    let mut calls = 0;
+    let table = analyze(&mut clf, &scenarios(), &opts, &mut |_, _| calls += 1).unwrap();
+    assert_eq!(calls, 400);
+    let all = table.profile("all").unwrap();
+    let [l1, l50, l100] = [&all.levels[0], &all.levels[1], &all.levels[2]];
+    assert_eq!(l1.images, 400);
+    let orig = original_accuracy(&mut clf, 2);
+    eprintln!(
+        "originals {orig:.3}; level 1 {:.3}, 50 {:.3}, 100 {:.3}; bytes {:.0} {:.0} {:.0}",
+        l1.accuracy, l50.accuracy, l100.accuracy, l1.mean_bytes, l50.mean_bytes, l100.mean_bytes
+    );
+    assert!(
+        (l1.accuracy - orig).abs() <= 0.02,
+        "level 1 {} vs originals {orig}",
+        l1.accuracy
+    );
+    assert!(l1.mean_bytes > l50.mean_bytes && l50.mean_bytes > l100.mean_bytes);
+    assert!(
+        l100.accuracy < l1.accuracy - 0.3,
+        "level 100 should be far worse"
+    );
+    assert!(l1.ci95[0] <= l1.accuracy && l1.accuracy <= l1.ci95[1]);
+    assert_eq!(table.profile("maritime").unwrap().classes.len(), 5);
+
+    // JSON round-trips; CSV has the documented header.
+    assert_eq!(QTable::from_json(&table.to_json()).unwrap(), table);
+    let csv = table.to_csv();
+    assert_eq!(
+        csv.lines().next(),
+        Some("scenario,level,accuracy,mean_bytes,images")
+    );
+    assert_eq!(csv.lines().count(), 1 + 3 * 3);
+
+    // A second run resumes from the cache and gives the same table.
+    let again = analyze(&mut clf, &scenarios(), &opts, &mut |_, _| {}).unwrap();
+    assert_eq!(again.scenarios, table.scenarios);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn truncated_image_is_skipped_and_listed() {
+    let mut clf = classifier();
+    let dir = std::env::temp_dir().join(format!("a2uav-analyzer-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let src = std::fs::read_dir(dataset())
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let name = src.file_name().unwrap().to_str().unwrap().to_owned();
+    std::fs::copy(&src, dir.join(&name)).unwrap();
+    let bytes = std::fs::read(&src).unwrap();
+    let wnid = wnid_of_file_name(&name).unwrap();
+    std::fs::write(
+        dir.join(format!("{wnid}_truncated.JPEG")),
+        &bytes[..bytes.len() / 4],
+    )
+    .unwrap();
+    let opts = AnalyzeOptions {
+        dataset: dir.clone(),
+        scenarios: vec!["all".into()],
+        levels: parse_levels("1").unwrap(),
+        batch: 4,
+        every: 1,
+        cache: None,
+    };
+    let t = analyze(&mut clf, &scenarios(), &opts, &mut |_, _| {}).unwrap();
+    assert_eq!(t.images.len(), 1);
+    assert_eq!(t.skipped.len(), 1);
+    assert!(
+        t.skipped[0].0.ends_with("_truncated.JPEG"),
+        "{:?}",
+        t.skipped
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn unknown_class_in_a_scenario_is_named() {
+    let mut clf = classifier();
+    let s: Scenarios = a2uav_common::config::parse_toml(
+        Path::new("s.toml"),
+        "[[scenario]]\nname = \"space\"\nclasses = [\"n99999999\"]\n",
+    )
+    .unwrap();
+    let opts = AnalyzeOptions {
+        dataset: dataset(),
+        scenarios: vec!["space".into()],
+        levels: parse_levels("1").unwrap(),
+        batch: 4,
+        every: 1,
+        cache: None,
+    };
+    let err = analyze(&mut clf, &s, &opts, &mut |_, _| {}).unwrap_err();
+    assert!(matches!(err, AnalyzeError::UnknownClass { .. }));
+    assert_eq!(
+        err.to_string(),
+        "scenario \"space\": class n99999999 is not known to the model's label map"
+    );
+}

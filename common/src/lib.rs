@@ -12,6 +12,9 @@
 //! - [`labels`]: ImageNet wnid ↔ class index, and dataset file naming.
 //! - [`qtable`]: the A²-TA table Q(s, l) the analyzer writes and planners read.
 //! - [`scenario`]: the paper's application scenarios (sets of classes).
+//! - [`geometry`]: points, relay chains, Fermat points.
+//! - [`mission`]: the planning problem (fleet, targets, ranges, link model).
+//! - [`formation`]: a plan (positions, roles, next hops, levels) and its validation.
 //! - [`fleet`]: the static fleet description (who watches what, who relays
 //!   to whom) and its validation as a tree rooted at the edge.
 //! - `connection` (feature `tokio`): the one place bytes come off a socket
@@ -30,8 +33,11 @@ pub mod daemon;
 pub mod deadline;
 pub mod events;
 pub mod fleet;
+pub mod formation;
+pub mod geometry;
 pub mod labels;
 pub mod level;
+pub mod mission;
 pub mod qtable;
 pub mod scenario;
 pub mod uav_to_edge;

@@ -2,6 +2,7 @@
 //!
 //! - [`analyzer`]: A²-TA, the Q(s, l) table (`a2uav-edge analyze`).
 //! - [`plots`]: Fig. 3 style plots of Q tables.
+//! - [`planner`]: Greedy-A²-TPP, STBA H/M/L (`a2uav-edge plan`).
 //! - [`serve`]: task listener + inference worker pool (`a2uav-edge serve`).
 //! - [`report`]: accomplished-task accounting (paper, Definition 2).
 //! - [`classifier`]: ONNX Runtime session (`ort`, loaded dynamically).
@@ -12,6 +13,7 @@ pub mod analyzer;
 pub mod classifier;
 pub mod config;
 pub mod model;
+pub mod planner;
 pub mod plots;
 pub mod preprocess;
 pub mod report;

@@ -37,6 +37,8 @@ enum Command {
         #[command(subcommand)]
         command: QCommand,
     },
+    /// Plan a formation (Greedy-A²-TPP or an STBA baseline) for a mission.
+    Plan(PlanArgs),
     /// Check an edge TOML and its model (loads the model) and exit.
     Validate {
         #[arg(long, short)]
@@ -87,6 +89,166 @@ struct AnalyzeArgs {
     /// Do not read or write the cache.
     #[arg(long)]
     no_cache: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct PlanArgs {
+    /// Mission TOML or JSON (see docs/planning.md).
+    #[arg(long, conflicts_with = "random_mission")]
+    mission: Option<PathBuf>,
+    /// A paper-parameter instance: `seed=S,uavs=N,targets=M[,scenario=NAME]`.
+    #[arg(long)]
+    random_mission: Option<String>,
+    /// The Q table from `analyze`.
+    #[arg(long, env = "A2UAV_QTABLE")]
+    qtable: PathBuf,
+    /// Planner (repeatable; default greedy).
+    #[arg(long = "planner", value_enum)]
+    planners: Vec<a2uav_edge::planner::PlannerKind>,
+    /// Run every planner.
+    #[arg(long)]
+    all: bool,
+    /// Write the plan JSON here (one planner), or PLANNER.json into this folder (several).
+    #[arg(long, default_value = "out/plan.json")]
+    out: PathBuf,
+    /// Draw the formation as SVG.
+    #[arg(long)]
+    svg: Option<PathBuf>,
+    /// Draw the formation as PNG.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Also write the generated mission here (with --random-mission).
+    #[arg(long)]
+    save_mission: Option<PathBuf>,
+}
+
+fn parse_random(
+    spec: &str,
+    q: &a2uav_common::qtable::QTable,
+) -> anyhow::Result<a2uav_common::mission::Mission> {
+    let (mut seed, mut uavs, mut targets, mut scenario) = (1u64, 20usize, 4usize, None::<String>);
+    for kv in spec.split(',').filter(|s| !s.is_empty()) {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| anyhow::anyhow!("--random-mission: expected key=value, got {kv:?}"))?;
+        let num = || {
+            v.parse::<u64>()
+                .map_err(|_| anyhow::anyhow!("--random-mission: {k} expects a number, got {v:?}"))
+        };
+        match k {
+            "seed" => seed = num()?,
+            "uavs" => uavs = num()? as usize,
+            "targets" => targets = num()? as usize,
+            "scenario" => scenario = Some(v.to_owned()),
+            _ => {
+                anyhow::bail!("--random-mission: unknown key {k:?} (seed, uavs, targets, scenario)")
+            }
+        }
+    }
+    let names: Vec<String> = match scenario {
+        Some(s) => vec![s],
+        None => {
+            let named: Vec<String> = q
+                .scenarios
+                .keys()
+                .filter(|k| *k != "all")
+                .cloned()
+                .collect();
+            if named.is_empty() {
+                q.scenarios.keys().cloned().collect()
+            } else {
+                named
+            }
+        }
+    };
+    Ok(a2uav_common::mission::Mission::random(
+        seed, uavs, targets, &names,
+    ))
+}
+
+fn load_mission(p: &PathBuf) -> anyhow::Result<a2uav_common::mission::Mission> {
+    use a2uav_common::config::Validate;
+    if p.extension().is_some_and(|e| e == "json") {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        let m: a2uav_common::mission::Mission =
+            serde_json::from_str(&text).with_context(|| format!("{}", p.display()))?;
+        m.validate()
+            .map_err(|e| anyhow::anyhow!("{}: field `{}`: {}", p.display(), e.field, e.message))?;
+        Ok(m)
+    } else {
+        Ok(a2uav_common::config::load_toml(p)?)
+    }
+}
+
+fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
+    use a2uav_edge::planner::{PlannerKind, plan};
+    let q = read_table(&a.qtable)?;
+    let mission = match (&a.mission, &a.random_mission) {
+        (Some(p), _) => load_mission(p)?,
+        (None, Some(spec)) => parse_random(spec, &q)?,
+        (None, None) => {
+            anyhow::bail!("give --mission FILE or --random-mission seed=S,uavs=N,targets=M")
+        }
+    };
+    if let Some(p) = &a.save_mission {
+        std::fs::write(p, serde_json::to_string_pretty(&mission)?)
+            .with_context(|| format!("{}", p.display()))?;
+    }
+    let kinds: Vec<PlannerKind> = if a.all {
+        PlannerKind::all().to_vec()
+    } else if a.planners.is_empty() {
+        vec![PlannerKind::Greedy]
+    } else {
+        a.planners.clone()
+    };
+    let several = kinds.len() > 1;
+    println!(
+        "{:<8} {:>8} {:>6} {:>9} {:>12} {:>10}",
+        "planner", "covered", "UAVs", "accomp/s", "share", "time (ms)"
+    );
+    for kind in kinds {
+        let f = plan(kind, &mission, &q)?;
+        f.validate(&mission, &q)
+            .map_err(|e| anyhow::anyhow!("{}: invalid formation: {e}", kind.name()))?;
+        let out = if several {
+            a.out.join(format!("{}.json", kind.name()))
+        } else {
+            a.out.clone()
+        };
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        std::fs::write(&out, serde_json::to_string_pretty(&f)?)
+            .with_context(|| format!("{}", out.display()))?;
+        for (img, ext) in [(&a.svg, "svg"), (&a.png, "png")] {
+            if let Some(p) = img {
+                let p = if several {
+                    p.with_file_name(format!("{}.{ext}", kind.name()))
+                } else {
+                    p.clone()
+                };
+                a2uav_edge::plots::formation_plot(&f, mission.area, &p)
+                    .map_err(anyhow::Error::msg)?;
+            }
+        }
+        let active = f
+            .uavs
+            .iter()
+            .filter(|u| u.role != a2uav_common::formation::PlanRole::Idle)
+            .count();
+        println!(
+            "{:<8} {:>4}/{:<3} {:>6} {:>9.2} {:>11.1}% {:>10.2}",
+            f.planner,
+            f.predictions.iter().filter(|p| p.covered).count(),
+            f.targets.len(),
+            active,
+            f.expected_accomplished_per_s,
+            100.0 * f.expected_accomplished_share,
+            f.plan_time_ms
+        );
+    }
+    Ok(())
 }
 
 #[derive(Subcommand, Debug)]
@@ -321,6 +483,7 @@ fn main() -> ExitCode {
             }
             Command::Analyze(a) => analyze(a),
             Command::Q { command } => q_command(command),
+            Command::Plan(a) => plan_command(a),
             Command::Validate { config, settings } => {
                 let cfg = serve_config(config.as_ref(), settings)?;
                 let clf = a2uav_edge::classifier::Classifier::load(&cfg.model, 1)?;

@@ -171,3 +171,136 @@ pub fn model_comparison(tables: &[QTable], scenario: &str, dir: &Path) -> PlotRe
         &series,
     )
 }
+
+/// Draws a formation: σ, targets, UAVs by role, links, watcher levels.
+/// The file extension (`.png` or `.svg`) picks the format.
+pub fn formation_plot(
+    f: &a2uav_common::formation::Formation,
+    area: [f64; 2],
+    path: &Path,
+) -> Result<(), String> {
+    let is_svg = path.extension().is_some_and(|e| e == "svg");
+    if is_svg {
+        draw_formation(
+            SVGBackend::new(path, (900, 900)).into_drawing_area(),
+            f,
+            area,
+        )
+    } else {
+        draw_formation(
+            BitMapBackend::new(path, (900, 900)).into_drawing_area(),
+            f,
+            area,
+        )
+    }
+}
+
+fn draw_formation<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    f: &a2uav_common::formation::Formation,
+    area: [f64; 2],
+) -> Result<(), String> {
+    use a2uav_common::fleet::NextHop;
+    use a2uav_common::formation::PlanRole;
+    let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let covered = f.predictions.iter().filter(|p| p.covered).count();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "{}: {covered}/{} targets, {:.1} accomplished tasks/s expected",
+                f.planner,
+                f.targets.len(),
+                f.expected_accomplished_per_s
+            ),
+            ("sans-serif", 20),
+        )
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(0f64..area[0], 0f64..area[1])
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .draw()
+        .map_err(|e| err(&e))?;
+    let pos_of = |hop: &Option<NextHop>| match hop {
+        Some(NextHop::Uav(id)) => f.uavs.iter().find(|u| u.id == *id).map(|u| (u.x, u.y)),
+        _ => Some((f.edge.x, f.edge.y)),
+    };
+    for u in f.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
+        if let Some(p) = pos_of(&u.next_hop) {
+            chart
+                .draw_series(LineSeries::new(
+                    [(u.x, u.y), p],
+                    BLUE.mix(0.5).stroke_width(1),
+                ))
+                .map_err(|e| err(&e))?;
+        }
+    }
+    chart
+        .draw_series(
+            f.targets
+                .iter()
+                .map(|t| Cross::new((t.x, t.y), 6, RED.stroke_width(2))),
+        )
+        .map_err(|e| err(&e))?
+        .label("target")
+        .legend(|(x, y)| Cross::new((x, y), 5, RED.stroke_width(2)));
+    chart
+        .draw_series(
+            f.uavs
+                .iter()
+                .filter(|u| u.role == PlanRole::Relay)
+                .map(|u| Circle::new((u.x, u.y), 2, BLUE.filled())),
+        )
+        .map_err(|e| err(&e))?
+        .label("relay")
+        .legend(|(x, y)| Circle::new((x, y), 3, BLUE.filled()));
+    let green = RGBColor(30, 150, 60);
+    chart
+        .draw_series(
+            f.uavs
+                .iter()
+                .filter(|u| u.role == PlanRole::Watch)
+                .map(|u| Circle::new((u.x, u.y), 5, green.filled())),
+        )
+        .map_err(|e| err(&e))?
+        .label("watcher (level)")
+        .legend(move |(x, y)| Circle::new((x, y), 5, green.filled()));
+    chart
+        .draw_series(
+            f.uavs
+                .iter()
+                .filter(|u| u.role == PlanRole::Watch)
+                .filter_map(|u| {
+                    u.level.map(|l| {
+                        Text::new(
+                            format!("l={l}"),
+                            (u.x + 4.0, u.y + 4.0),
+                            ("sans-serif", 13).into_font(),
+                        )
+                    })
+                }),
+        )
+        .map_err(|e| err(&e))?;
+    chart
+        .draw_series([Rectangle::new(
+            [(f.edge.x - 4.0, f.edge.y), (f.edge.x + 4.0, f.edge.y + 8.0)],
+            BLACK.filled(),
+        )])
+        .map_err(|e| err(&e))?
+        .label("edge σ")
+        .legend(|(x, y)| Rectangle::new([(x - 4, y - 4), (x + 4, y + 4)], BLACK.filled()));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

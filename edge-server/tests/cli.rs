@@ -43,3 +43,73 @@ fn missing_deadline_is_explained() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("no deadline"), "{err}");
 }
+
+/// A small Q table on disk (two scenarios, every level).
+fn write_q(dir: &std::path::Path) -> std::path::PathBuf {
+    use a2uav_common::CompressionLevel;
+    use a2uav_common::qtable::{QEntry, QTABLE_VERSION, QTable, ScenarioProfile};
+    let prof = |k: f64| ScenarioProfile {
+        classes: vec![],
+        levels: CompressionLevel::all()
+            .map(|l| {
+                let x = f64::from(l.get()) / 100.0;
+                QEntry {
+                    level: l,
+                    accuracy: 0.9 - k * x,
+                    ci95: [0.0, 1.0],
+                    mean_bytes: 150_000.0 * (1.0 - x).powi(2) + 5_000.0,
+                    images: 5,
+                    per_class: Default::default(),
+                }
+            })
+            .collect(),
+    };
+    let q = QTable {
+        version: QTABLE_VERSION,
+        model: "test".into(),
+        dataset: "none".into(),
+        levels: CompressionLevel::all().collect(),
+        scenarios: [("maritime".to_string(), prof(0.2)), ("tools".to_string(), prof(0.7))].into(),
+        images: vec![],
+        skipped: vec![],
+    };
+    let p = dir.join("q.json");
+    std::fs::write(&p, q.to_json()).unwrap();
+    p
+}
+
+#[test]
+fn plan_writes_validated_formations_and_drawings() {
+    let dir = std::env::temp_dir().join(format!("a2uav-plan-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let q = write_q(&dir);
+    let out = edge()
+        .args(["plan", "--random-mission", "seed=3,uavs=40,targets=4", "--qtable"])
+        .arg(&q)
+        .arg("--all")
+        .arg("--out")
+        .arg(dir.join("plans"))
+        .arg("--svg")
+        .arg(dir.join("plans/f.svg"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for planner in ["greedy", "stba-h", "stba-m", "stba-l"] {
+        assert!(stdout.contains(planner), "{stdout}");
+        let plan: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("plans/{planner}.json"))).unwrap()).unwrap();
+        assert_eq!(plan["uavs"].as_array().unwrap().len(), 40);
+        assert!(plan["edge"]["x"].is_number() && plan["r_com"] == 16.0);
+        let svg = std::fs::read_to_string(dir.join(format!("plans/{planner}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{planner}.svg");
+    }
+    // A scenario the Q table lacks is an error naming it.
+    let out = edge()
+        .args(["plan", "--random-mission", "seed=1,uavs=5,targets=2,scenario=pets", "--qtable"])
+        .arg(&q)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("\"pets\""));
+}

@@ -1,0 +1,109 @@
+//! Compression (paper, Alg. 2): the compression level of every watcher,
+//! given the formation's links.
+//!
+//! Targets are taken in ascending order of their best-quality load
+//! (bytes at level 1 × fps). For each, B is the smallest residual capacity
+//! on its path to σ; the chosen level is the highest-quality one whose load
+//! fits min(B, best-quality load); its load is then subtracted from every
+//! link of the path, and L(t) = Q(s, 1) − Q(s, l) is its accuracy loss.
+//! When not even level 100 fits, the watcher sends level 100 anyway and the
+//! target is marked **overloaded**: only the share B / load of its tasks is
+//! expected to get through, and that share is what the prediction counts.
+//!
+//! With `fixed = Some(l)` (the STBA baselines) every watcher uses level l and
+//! is overloaded whenever l does not fit.
+
+use a2uav_common::CompressionLevel;
+use a2uav_common::formation::TargetPrediction;
+use a2uav_common::mission::Mission;
+use a2uav_common::qtable::{QEntry, QTable};
+
+use super::PlanError;
+use super::layout::Layout;
+
+/// The outcome for one watcher node.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Compressed {
+    pub node: usize,
+    pub prediction: TargetPrediction,
+    /// L(t): accuracy lost against level 1.
+    pub loss: f64,
+}
+
+fn levels<'q>(q: &'q QTable, scenario: &str) -> Result<&'q [QEntry], PlanError> {
+    let p = q
+        .profile(scenario)
+        .map_err(|_| PlanError::ScenarioNotInQ(scenario.to_owned()))?;
+    if p.levels.is_empty() {
+        return Err(PlanError::ScenarioNotInQ(scenario.to_owned()));
+    }
+    Ok(&p.levels)
+}
+
+/// Runs Alg. 2 over `layout`; one [`Compressed`] per watcher.
+pub fn compression(
+    layout: &Layout,
+    m: &Mission,
+    q: &QTable,
+    fixed: Option<CompressionLevel>,
+) -> Result<Vec<Compressed>, PlanError> {
+    let mut residual: Vec<f64> = (0..layout.len())
+        .map(|i| {
+            m.link.capacity(
+                layout.nodes[i].pos.dist(layout.parent_pos(i, m.edge)),
+                m.r_com,
+            )
+        })
+        .collect();
+    let mut watchers: Vec<(usize, usize, &[QEntry])> = Vec::new();
+    for (i, n) in layout.nodes.iter().enumerate() {
+        if let Some(t) = n.watch {
+            watchers.push((i, t, levels(q, &m.targets[t].scenario)?));
+        }
+    }
+    watchers.sort_by(|a, b| (a.2[0].mean_bytes).total_cmp(&b.2[0].mean_bytes));
+    let mut out = Vec::with_capacity(watchers.len());
+    for (node, t, qs) in watchers {
+        let path = layout.path_to_edge(node);
+        let b = path
+            .iter()
+            .map(|&i| residual[i])
+            .fold(f64::INFINITY, f64::min);
+        let best = &qs[0];
+        let fits = |e: &&QEntry| e.mean_bytes * m.fps <= b.min(best.mean_bytes * m.fps) + 1e-9;
+        let (entry, overloaded) = match fixed {
+            Some(l) => {
+                let e = qs
+                    .iter()
+                    .find(|e| e.level == l)
+                    .ok_or_else(|| PlanError::LevelNotInQ(l, m.targets[t].scenario.clone()))?;
+                (e, e.mean_bytes * m.fps > b + 1e-9)
+            }
+            None => match qs.iter().find(fits) {
+                Some(e) => (e, false),
+                None => (qs.last().unwrap_or(best), true),
+            },
+        };
+        let load = entry.mean_bytes * m.fps;
+        let carried = load.min(b.max(0.0));
+        for &i in &path {
+            residual[i] -= carried;
+        }
+        let share = if load > 0.0 { carried / load } else { 1.0 };
+        out.push(Compressed {
+            node,
+            loss: best.accuracy - entry.accuracy,
+            prediction: TargetPrediction {
+                target: m.targets[t].id,
+                covered: true,
+                bandwidth_bytes_per_s: b,
+                level: Some(entry.level),
+                accuracy: entry.accuracy,
+                load_bytes_per_s: load,
+                expected_accomplished_per_s: m.fps * entry.accuracy * share,
+                overloaded,
+            },
+        });
+    }
+    Ok(out)
+}

@@ -1,0 +1,144 @@
+//! The planners of A²-TPP (paper, Sections III-D and IV), sans-IO: a
+//! [`Mission`] and a [`QTable`] in, a validated [`Formation`] out.
+//!
+//! - [`greedy`]: Greedy-A²-TPP (Alg. 1), built from [`tst`] (relay
+//!   placement), [`compression`] (Alg. 2) and [`cost`] (Cost_α).
+//! - [`stba`]: the STBA baseline (fewest UAVs, fixed level H/M/L).
+//! - [`assignment`]: concrete UAVs to positions, under the energy constraint.
+//! - [`layout`]: a formation before UAVs are assigned.
+
+pub mod assignment;
+pub mod compression;
+pub mod cost;
+pub mod greedy;
+pub mod layout;
+pub mod stba;
+pub mod tst;
+
+use std::time::Instant;
+
+use a2uav_common::CompressionLevel;
+use a2uav_common::formation::{Formation, TargetOut, TargetPrediction};
+use a2uav_common::mission::Mission;
+use a2uav_common::qtable::QTable;
+
+/// Which planner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerKind {
+    Greedy,
+    #[value(name = "stba-h")]
+    StbaH,
+    #[value(name = "stba-m")]
+    StbaM,
+    #[value(name = "stba-l")]
+    StbaL,
+}
+
+impl PlannerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Greedy => "greedy",
+            Self::StbaH => "stba-h",
+            Self::StbaM => "stba-m",
+            Self::StbaL => "stba-l",
+        }
+    }
+
+    pub fn all() -> [Self; 4] {
+        [Self::Greedy, Self::StbaH, Self::StbaM, Self::StbaL]
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    #[error("scenario {0:?} of a target is not in the Q table")]
+    ScenarioNotInQ(String),
+    #[error("level {0} (needed by the STBA variant) is not in the Q table for scenario {1:?}")]
+    LevelNotInQ(CompressionLevel, String),
+    #[error("the formation needs {needed} UAVs, the fleet has {fleet}")]
+    FleetTooSmall { needed: usize, fleet: usize },
+    #[error("no UAV can reach its position within its energy budget (UAV {uav})")]
+    Energy { uav: u32 },
+}
+
+/// Plans `m` with `kind` and returns the formation with predictions.
+pub fn plan(kind: PlannerKind, m: &Mission, q: &QTable) -> Result<Formation, PlanError> {
+    for t in &m.targets {
+        q.profile(&t.scenario)
+            .map_err(|_| PlanError::ScenarioNotInQ(t.scenario.clone()))?;
+    }
+    let start = Instant::now();
+    let (layout, compressed) = match kind {
+        PlannerKind::Greedy => {
+            let c = greedy::greedy(m, q)?;
+            (c.layout, c.compressed)
+        }
+        PlannerKind::StbaH | PlannerKind::StbaM | PlannerKind::StbaL => {
+            let level = match kind {
+                PlannerKind::StbaH => 1,
+                PlannerKind::StbaM => 50,
+                _ => 100,
+            };
+            let layout = stba::stba(m);
+            let level = CompressionLevel::new(level)
+                .map_err(|_| PlanError::ScenarioNotInQ(String::new()))?;
+            let compressed = compression::compression(&layout, m, q, Some(level))?;
+            (layout, compressed)
+        }
+    };
+    let uavs = assignment::assign(&layout, &compressed, m)?;
+    let plan_time_ms = start.elapsed().as_secs_f64() * 1000.0;
+    let predictions: Vec<TargetPrediction> = m
+        .targets
+        .iter()
+        .map(|t| {
+            compressed
+                .iter()
+                .find(|c| c.prediction.target == t.id)
+                .map(|c| c.prediction.clone())
+                .unwrap_or(TargetPrediction {
+                    target: t.id,
+                    covered: false,
+                    bandwidth_bytes_per_s: 0.0,
+                    level: None,
+                    accuracy: 0.0,
+                    load_bytes_per_s: 0.0,
+                    expected_accomplished_per_s: 0.0,
+                    overloaded: false,
+                })
+        })
+        .collect();
+    let expected: f64 = predictions
+        .iter()
+        .map(|p| p.expected_accomplished_per_s)
+        .sum();
+    let generated = m.fps * m.targets.len() as f64;
+    Ok(Formation {
+        planner: kind.name().into(),
+        edge: m.edge,
+        r_com: m.r_com,
+        r_sens: m.r_sens,
+        targets: m
+            .targets
+            .iter()
+            .map(|t| TargetOut {
+                id: t.id,
+                x: t.x,
+                y: t.y,
+                scenario: t.scenario.clone(),
+            })
+            .collect(),
+        uavs,
+        predictions,
+        expected_accomplished_per_s: expected,
+        expected_accomplished_share: if generated > 0.0 {
+            expected / generated
+        } else {
+            0.0
+        },
+        plan_time_ms,
+    })
+}
+
+#[cfg(test)]
+mod tests;

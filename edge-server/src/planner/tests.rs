@@ -1,0 +1,168 @@
+//! Planner tests on hand-written Q tables and paper-parameter missions:
+//! every planner's formation validates, Greedy covers what it should, STBA
+//! uses its fixed level, and property tests over random missions.
+
+use std::collections::BTreeMap;
+
+use a2uav_common::CompressionLevel;
+use a2uav_common::formation::PlanRole;
+use a2uav_common::mission::Mission;
+use a2uav_common::qtable::{QEntry, QTABLE_VERSION, QTable, ScenarioProfile};
+use proptest::prelude::*;
+
+use super::*;
+
+/// Maritime tolerates compression, Tools does not (the paper's Fig. 3a).
+pub fn test_q() -> QTable {
+    let profile = |tolerant: bool| ScenarioProfile {
+        classes: vec![],
+        levels: CompressionLevel::all()
+            .map(|l| {
+                let x = f64::from(l.get()) / 100.0;
+                let accuracy = if tolerant {
+                    0.9 - 0.3 * x * x
+                } else {
+                    0.85 - 0.8 * x.sqrt()
+                };
+                QEntry {
+                    level: l,
+                    accuracy: accuracy.max(0.0),
+                    ci95: [0.0, 1.0],
+                    mean_bytes: 160_000.0 * (1.0 - x).powi(2) + 4_000.0,
+                    images: 5,
+                    per_class: BTreeMap::new(),
+                }
+            })
+            .collect(),
+    };
+    QTable {
+        version: QTABLE_VERSION,
+        model: "synthetic".into(),
+        dataset: "none".into(),
+        levels: CompressionLevel::all().collect(),
+        scenarios: BTreeMap::from([
+            ("maritime".into(), profile(true)),
+            ("tools".into(), profile(false)),
+        ]),
+        images: vec![],
+        skipped: vec![],
+    }
+}
+
+fn scen() -> Vec<String> {
+    vec!["maritime".into(), "tools".into()]
+}
+
+#[test]
+fn every_planner_output_validates() {
+    let q = test_q();
+    for seed in 0..4 {
+        let m = Mission::random(seed, 30, 5, &scen());
+        for kind in PlannerKind::all() {
+            let f = plan(kind, &m, &q).unwrap();
+            f.validate(&m, &q)
+                .unwrap_or_else(|e| panic!("seed {seed} {kind:?}: {e}"));
+            assert_eq!(f.uavs.len(), 30);
+        }
+    }
+}
+
+#[test]
+fn nearby_targets_are_all_covered_by_greedy() {
+    let q = test_q();
+    let mut m = Mission::random(1, 20, 3, &scen());
+    // Three targets within 40 m of σ and fast links: covering all pays.
+    m.link = a2uav_common::mission::LinkModel::Constant { bytes_per_s: 50e6 };
+    for (t, (x, y)) in m
+        .targets
+        .iter_mut()
+        .zip([(230.0, 20.0), (270.0, 25.0), (250.0, 40.0)])
+    {
+        t.x = x;
+        t.y = y;
+    }
+    let f = plan(PlannerKind::Greedy, &m, &q).unwrap();
+    f.validate(&m, &q).unwrap();
+    assert!(
+        f.predictions.iter().all(|p| p.covered),
+        "{:?}",
+        f.predictions
+    );
+    assert!(f.expected_accomplished_per_s > 0.0);
+    let watchers = f.uavs.iter().filter(|u| u.role == PlanRole::Watch).count();
+    assert_eq!(watchers, 3);
+}
+
+#[test]
+fn stba_uses_its_fixed_level() {
+    let q = test_q();
+    let m = Mission::random(2, 40, 4, &scen());
+    for (kind, level) in [
+        (PlannerKind::StbaH, 1),
+        (PlannerKind::StbaM, 50),
+        (PlannerKind::StbaL, 100),
+    ] {
+        let f = plan(kind, &m, &q).unwrap();
+        for u in f.uavs.iter().filter(|u| u.role == PlanRole::Watch) {
+            assert_eq!(u.level.map(CompressionLevel::get), Some(level), "{kind:?}");
+        }
+    }
+}
+
+#[test]
+fn tight_links_force_compression() {
+    let q = test_q();
+    let mut m = Mission::random(3, 20, 1, &scen());
+    m.targets[0].x = 250.0;
+    m.targets[0].y = 30.0;
+    // 24 fps × 164 kB does not fit 1 MB/s; Greedy must compress to fit.
+    m.link = a2uav_common::mission::LinkModel::Constant { bytes_per_s: 1.0e6 };
+    let f = plan(PlannerKind::Greedy, &m, &q).unwrap();
+    f.validate(&m, &q).unwrap();
+    let p = &f.predictions[0];
+    assert!(p.covered && !p.overloaded, "{p:?}");
+    assert!(p.level.unwrap().get() > 1 && p.load_bytes_per_s <= 1.0e6);
+    // H-STBA keeps level 1 and is overloaded on the same link.
+    let h = plan(PlannerKind::StbaH, &m, &q).unwrap();
+    assert!(h.predictions[0].overloaded);
+    assert!(f.expected_accomplished_per_s > h.expected_accomplished_per_s);
+}
+
+#[test]
+fn unreachable_targets_are_uncovered_not_errors() {
+    let q = test_q();
+    let m = Mission::random(4, 3, 3, &scen());
+    for kind in PlannerKind::all() {
+        let f = plan(kind, &m, &q).unwrap();
+        f.validate(&m, &q).unwrap();
+        assert!(
+            f.predictions.iter().any(|p| !p.covered),
+            "{kind:?}: 3 UAVs cannot reach random targets"
+        );
+    }
+}
+
+#[test]
+fn unknown_scenario_is_an_error() {
+    let q = test_q();
+    let m = Mission::random(1, 5, 2, &["pets".to_string()]);
+    assert_eq!(
+        plan(PlannerKind::Greedy, &m, &q).unwrap_err(),
+        PlanError::ScenarioNotInQ("pets".into())
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn random_missions_give_valid_trees(seed in 0u64..10_000, uavs in 1usize..40, targets in 1usize..6) {
+        let q = test_q();
+        let m = Mission::random(seed, uavs, targets, &scen());
+        for kind in PlannerKind::all() {
+            let f = plan(kind, &m, &q).unwrap();
+            prop_assert!(f.validate(&m, &q).is_ok(), "{:?}: {:?}", kind, f.validate(&m, &q));
+            let active = f.uavs.iter().filter(|u| u.role != PlanRole::Idle).count();
+            prop_assert!(active <= uavs);
+        }
+    }
+}

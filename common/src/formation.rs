@@ -82,6 +82,9 @@ pub struct Formation {
     /// Share of generated tasks expected to be accomplished, 0..1.
     pub expected_accomplished_share: f64,
     pub plan_time_ms: f64,
+    /// Relative MIP gap reported by the solver (Opt only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mip_gap: Option<f64>,
 }
 
 /// Why a formation is not a valid plan for its mission.

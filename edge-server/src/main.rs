@@ -120,6 +120,12 @@ struct PlanArgs {
     /// Also write the generated mission here (with --random-mission).
     #[arg(long)]
     save_mission: Option<PathBuf>,
+    /// Opt: solver time limit in seconds.
+    #[arg(long, default_value_t = 30.0)]
+    time_limit: f64,
+    /// Opt: relative MIP gap at which to stop.
+    #[arg(long, default_value_t = 0.01)]
+    mip_gap: f64,
 }
 
 fn parse_random(
@@ -182,7 +188,17 @@ fn load_mission(p: &PathBuf) -> anyhow::Result<a2uav_common::mission::Mission> {
 }
 
 fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
-    use a2uav_edge::planner::{PlannerKind, plan};
+    use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
+    anyhow::ensure!(a.time_limit > 0.0, "--time-limit: expected seconds > 0");
+    anyhow::ensure!(
+        (0.0..1.0).contains(&a.mip_gap),
+        "--mip-gap: expected 0 <= gap < 1"
+    );
+    let milp = MilpOptions {
+        time_limit: std::time::Duration::from_secs_f64(a.time_limit),
+        mip_rel_gap: a.mip_gap,
+        ..MilpOptions::default()
+    };
     let q = read_table(&a.qtable)?;
     let mission = match (&a.mission, &a.random_mission) {
         (Some(p), _) => load_mission(p)?,
@@ -208,7 +224,7 @@ fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
         "planner", "covered", "UAVs", "accomp/s", "share", "time (ms)"
     );
     for kind in kinds {
-        let f = plan(kind, &mission, &q)?;
+        let f = plan_with(kind, &mission, &q, &milp)?;
         f.validate(&mission, &q)
             .map_err(|e| anyhow::anyhow!("{}: invalid formation: {e}", kind.name()))?;
         let out = if several {
@@ -238,14 +254,16 @@ fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
             .filter(|u| u.role != a2uav_common::formation::PlanRole::Idle)
             .count();
         println!(
-            "{:<8} {:>4}/{:<3} {:>6} {:>9.2} {:>11.1}% {:>10.2}",
+            "{:<8} {:>4}/{:<3} {:>6} {:>9.2} {:>11.1}% {:>10.2} {:>8}",
             f.planner,
             f.predictions.iter().filter(|p| p.covered).count(),
             f.targets.len(),
             active,
             f.expected_accomplished_per_s,
             100.0 * f.expected_accomplished_share,
-            f.plan_time_ms
+            f.plan_time_ms,
+            f.mip_gap
+                .map_or("-".into(), |g| format!("{:.2}%", 100.0 * g))
         );
     }
     Ok(())

@@ -69,7 +69,11 @@ fn write_q(dir: &std::path::Path) -> std::path::PathBuf {
         model: "test".into(),
         dataset: "none".into(),
         levels: CompressionLevel::all().collect(),
-        scenarios: [("maritime".to_string(), prof(0.2)), ("tools".to_string(), prof(0.7))].into(),
+        scenarios: [
+            ("maritime".to_string(), prof(0.2)),
+            ("tools".to_string(), prof(0.7)),
+        ]
+        .into(),
         images: vec![],
         skipped: vec![],
     };
@@ -84,7 +88,12 @@ fn plan_writes_validated_formations_and_drawings() {
     std::fs::create_dir_all(&dir).unwrap();
     let q = write_q(&dir);
     let out = edge()
-        .args(["plan", "--random-mission", "seed=3,uavs=40,targets=4", "--qtable"])
+        .args([
+            "plan",
+            "--random-mission",
+            "seed=3,uavs=40,targets=4",
+            "--qtable",
+        ])
         .arg(&q)
         .arg("--all")
         .arg("--out")
@@ -94,11 +103,17 @@ fn plan_writes_validated_formations_and_drawings() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for planner in ["greedy", "stba-h", "stba-m", "stba-l"] {
         assert!(stdout.contains(planner), "{stdout}");
-        let plan: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("plans/{planner}.json"))).unwrap()).unwrap();
+        let plan: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("plans/{planner}.json"))).unwrap(),
+        )
+        .unwrap();
         assert_eq!(plan["uavs"].as_array().unwrap().len(), 40);
         assert!(plan["edge"]["x"].is_number() && plan["r_com"] == 16.0);
         let svg = std::fs::read_to_string(dir.join(format!("plans/{planner}.svg"))).unwrap();
@@ -106,7 +121,12 @@ fn plan_writes_validated_formations_and_drawings() {
     }
     // A scenario the Q table lacks is an error naming it.
     let out = edge()
-        .args(["plan", "--random-mission", "seed=1,uavs=5,targets=2,scenario=pets", "--qtable"])
+        .args([
+            "plan",
+            "--random-mission",
+            "seed=1,uavs=5,targets=2,scenario=pets",
+            "--qtable",
+        ])
         .arg(&q)
         .output()
         .unwrap();

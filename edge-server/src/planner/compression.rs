@@ -10,8 +10,9 @@
 //! target is marked **overloaded**: only the share B / load of its tasks is
 //! expected to get through, and that share is what the prediction counts.
 //!
-//! With `fixed = Some(l)` (the STBA baselines) every watcher uses level l and
-//! is overloaded whenever l does not fit.
+//! With [`Levels::Fixed`] (the STBA baselines) every watcher uses one level
+//! and is overloaded whenever it does not fit; [`Levels::Given`] takes the
+//! levels the MILP chose and only evaluates them.
 
 use a2uav_common::CompressionLevel;
 use a2uav_common::formation::TargetPrediction;
@@ -40,12 +41,23 @@ fn levels<'q>(q: &'q QTable, scenario: &str) -> Result<&'q [QEntry], PlanError> 
     Ok(&p.levels)
 }
 
+/// How watchers' levels are chosen.
+#[derive(Clone, Copy, Debug)]
+pub enum Levels<'a> {
+    /// Alg. 2: the best quality that fits the path.
+    Adaptive,
+    /// Every watcher at this level (the STBA variants).
+    Fixed(CompressionLevel),
+    /// A level per target index, decided elsewhere (the MILP).
+    Given(&'a std::collections::BTreeMap<usize, CompressionLevel>),
+}
+
 /// Runs Alg. 2 over `layout`; one [`Compressed`] per watcher.
 pub fn compression(
     layout: &Layout,
     m: &Mission,
     q: &QTable,
-    fixed: Option<CompressionLevel>,
+    levels_rule: Levels<'_>,
 ) -> Result<Vec<Compressed>, PlanError> {
     let mut residual: Vec<f64> = (0..layout.len())
         .map(|i| {
@@ -71,6 +83,11 @@ pub fn compression(
             .fold(f64::INFINITY, f64::min);
         let best = &qs[0];
         let fits = |e: &&QEntry| e.mean_bytes * m.fps <= b.min(best.mean_bytes * m.fps) + 1e-9;
+        let fixed = match levels_rule {
+            Levels::Adaptive => None,
+            Levels::Fixed(l) => Some(l),
+            Levels::Given(map) => map.get(&t).copied(),
+        };
         let (entry, overloaded) = match fixed {
             Some(l) => {
                 let e = qs

@@ -21,7 +21,7 @@ use a2uav_common::mission::Mission;
 use a2uav_common::qtable::QTable;
 
 use super::PlanError;
-use super::compression::{Compressed, compression};
+use super::compression::{Compressed, Levels, compression};
 use super::cost::cost_alpha;
 use super::layout::Layout;
 use super::tst::Tst;
@@ -89,7 +89,7 @@ pub fn greedy(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
             if layout.len() > fleet {
                 continue;
             }
-            let compressed = compression(&layout, m, q, None)?;
+            let compressed = compression(&layout, m, q, Levels::Adaptive)?;
             let mean_loss =
                 compressed.iter().map(|c| c.loss).sum::<f64>() / compressed.len().max(1) as f64;
             let added = layout.len().saturating_sub(current.layout.len()).max(1);

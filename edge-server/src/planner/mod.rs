@@ -3,6 +3,7 @@
 //!
 //! - [`greedy`]: Greedy-A²-TPP (Alg. 1), built from [`tst`] (relay
 //!   placement), [`compression`] (Alg. 2) and [`cost`] (Cost_α).
+//! - [`milp`]: Opt-A²-TPP, the MILP on HiGHS, warm-started from Greedy.
 //! - [`stba`]: the STBA baseline (fewest UAVs, fixed level H/M/L).
 //! - [`assignment`]: concrete UAVs to positions, under the energy constraint.
 //! - [`layout`]: a formation before UAVs are assigned.
@@ -12,6 +13,7 @@ pub mod compression;
 pub mod cost;
 pub mod greedy;
 pub mod layout;
+pub mod milp;
 pub mod stba;
 pub mod tst;
 
@@ -32,6 +34,8 @@ pub enum PlannerKind {
     StbaM,
     #[value(name = "stba-l")]
     StbaL,
+    /// The MILP (small instances; time limit and gap in [`milp::MilpOptions`]).
+    Opt,
 }
 
 impl PlannerKind {
@@ -41,6 +45,7 @@ impl PlannerKind {
             Self::StbaH => "stba-h",
             Self::StbaM => "stba-m",
             Self::StbaL => "stba-l",
+            Self::Opt => "opt",
         }
     }
 
@@ -59,19 +64,44 @@ pub enum PlanError {
     FleetTooSmall { needed: usize, fleet: usize },
     #[error("no UAV can reach its position within its energy budget (UAV {uav})")]
     Energy { uav: u32 },
+    #[error("MILP solver: {0}")]
+    Solver(String),
 }
 
 /// Plans `m` with `kind` and returns the formation with predictions.
 pub fn plan(kind: PlannerKind, m: &Mission, q: &QTable) -> Result<Formation, PlanError> {
+    plan_with(kind, m, q, &milp::MilpOptions::default())
+}
+
+/// [`plan`] with explicit MILP settings.
+pub fn plan_with(
+    kind: PlannerKind,
+    m: &Mission,
+    q: &QTable,
+    milp_opts: &milp::MilpOptions,
+) -> Result<Formation, PlanError> {
     for t in &m.targets {
         q.profile(&t.scenario)
             .map_err(|_| PlanError::ScenarioNotInQ(t.scenario.clone()))?;
     }
     let start = Instant::now();
+    let mut mip_gap = None;
     let (layout, compressed) = match kind {
         PlannerKind::Greedy => {
             let c = greedy::greedy(m, q)?;
             (c.layout, c.compressed)
+        }
+        PlannerKind::Opt => {
+            let warm = greedy::greedy(m, q)?;
+            let sol = milp::opt(m, q, &warm.layout, milp_opts)?;
+            mip_gap = Some(sol.gap);
+            let compressed = compression::compression(
+                &sol.layout,
+                m,
+                q,
+                compression::Levels::Given(&sol.levels),
+            )?;
+            (sol.layout, compressed)
         }
         PlannerKind::StbaH | PlannerKind::StbaM | PlannerKind::StbaL => {
             let level = match kind {
@@ -82,7 +112,8 @@ pub fn plan(kind: PlannerKind, m: &Mission, q: &QTable) -> Result<Formation, Pla
             let layout = stba::stba(m);
             let level = CompressionLevel::new(level)
                 .map_err(|_| PlanError::ScenarioNotInQ(String::new()))?;
-            let compressed = compression::compression(&layout, m, q, Some(level))?;
+            let compressed =
+                compression::compression(&layout, m, q, compression::Levels::Fixed(level))?;
             (layout, compressed)
         }
     };
@@ -137,6 +168,7 @@ pub fn plan(kind: PlannerKind, m: &Mission, q: &QTable) -> Result<Formation, Pla
             0.0
         },
         plan_time_ms,
+        mip_gap,
     })
 }
 

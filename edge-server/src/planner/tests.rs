@@ -166,3 +166,40 @@ proptest! {
         }
     }
 }
+
+/// A small instance: σ and four targets inside 100 × 100 m.
+fn small_mission(seed: u64, uavs: usize) -> Mission {
+    let mut m = Mission::random(seed, uavs, 4, &scen());
+    m.area = [100.0, 100.0];
+    m.edge = a2uav_common::geometry::Point::new(50.0, 0.0);
+    for (i, t) in m.targets.iter_mut().enumerate() {
+        t.x = 20.0 + 20.0 * i as f64;
+        t.y = 25.0 + 15.0 * ((seed as usize + i) % 3) as f64;
+    }
+    for u in &mut m.uavs {
+        u.x = 50.0;
+        u.y = 0.0;
+    }
+    m
+}
+
+#[test]
+fn opt_is_valid_and_at_least_as_good_as_greedy() {
+    let q = test_q();
+    for seed in 1..=2 {
+        let m = small_mission(seed, 10);
+        let g = plan(PlannerKind::Greedy, &m, &q).unwrap();
+        let o = plan(PlannerKind::Opt, &m, &q).unwrap();
+        o.validate(&m, &q)
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let gap = o.mip_gap.unwrap();
+        assert!((0.0..=0.05).contains(&gap), "gap {gap}");
+        assert!(
+            o.expected_accomplished_per_s >= g.expected_accomplished_per_s * (1.0 - gap) - 1e-6,
+            "seed {seed}: opt {} < greedy {}",
+            o.expected_accomplished_per_s,
+            g.expected_accomplished_per_s
+        );
+        assert!(o.predictions.iter().all(|p| !p.overloaded));
+    }
+}

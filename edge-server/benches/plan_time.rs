@@ -1,0 +1,139 @@
+//! Planner compute time and predicted accomplished-task rate on
+//! paper-parameter instances, Greedy vs STBA (and Opt on small ones).
+//!
+//! `cargo bench -p a2uav-edge --bench plan_time [-- Q.json]`
+//!
+//! Uses the Q table given (default `out/q/lite0.json` from
+//! `a2uav-edge analyze`), else a synthetic one. Median of 5 runs per cell.
+
+use std::time::Instant;
+
+use a2uav_common::CompressionLevel;
+use a2uav_common::mission::Mission;
+use a2uav_common::qtable::{QEntry, QTABLE_VERSION, QTable, ScenarioProfile};
+use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
+
+fn synthetic() -> QTable {
+    let prof = |k: f64| ScenarioProfile {
+        classes: vec![],
+        levels: CompressionLevel::all()
+            .map(|l| {
+                let x = f64::from(l.get()) / 100.0;
+                QEntry {
+                    level: l,
+                    accuracy: (0.9 - k * x).max(0.0),
+                    ci95: [0.0, 1.0],
+                    mean_bytes: 160_000.0 * (1.0 - x).powi(2) + 4_000.0,
+                    images: 5,
+                    per_class: Default::default(),
+                }
+            })
+            .collect(),
+    };
+    QTable {
+        version: QTABLE_VERSION,
+        model: "synthetic".into(),
+        dataset: "none".into(),
+        levels: CompressionLevel::all().collect(),
+        scenarios: [
+            ("maritime".to_string(), prof(0.3)),
+            ("tools".to_string(), prof(0.8)),
+        ]
+        .into(),
+        images: vec![],
+        skipped: vec![],
+    }
+}
+
+fn main() {
+    let path = std::env::args()
+        .skip(1)
+        .find(|a| a.ends_with(".json"))
+        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../out/q/lite0.json").into());
+    let q = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| QTable::from_json(&t).ok())
+        .unwrap_or_else(synthetic);
+    let scenarios: Vec<String> = q
+        .scenarios
+        .keys()
+        .filter(|k| *k != "all")
+        .cloned()
+        .collect();
+    println!(
+        "Q table: {} ({} scenarios); median of 5 runs, seeds 1..=5",
+        q.model,
+        scenarios.len()
+    );
+    println!(
+        "| UAVs | targets | planner | plan time (ms) | covered | expected accomplished (tasks/s) |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let opts = MilpOptions::default();
+    for (uavs, targets) in [(10, 4), (20, 10), (50, 10), (50, 50)] {
+        let mut greedy_ms = 0.0;
+        for kind in [
+            PlannerKind::Greedy,
+            PlannerKind::StbaH,
+            PlannerKind::StbaM,
+            PlannerKind::StbaL,
+        ] {
+            let mut times = Vec::new();
+            let (mut cov, mut exp) = (0.0, 0.0);
+            for seed in 1..=5 {
+                let m = Mission::random(seed, uavs, targets, &scenarios);
+                let t = Instant::now();
+                let f = plan_with(kind, &m, &q, &opts).expect("plan");
+                times.push(t.elapsed().as_secs_f64() * 1000.0);
+                cov += f.predictions.iter().filter(|p| p.covered).count() as f64 / 5.0;
+                exp += f.expected_accomplished_per_s / 5.0;
+            }
+            times.sort_by(f64::total_cmp);
+            let med = times[2];
+            if kind == PlannerKind::Greedy {
+                greedy_ms = med;
+            }
+            let ratio = if kind == PlannerKind::Greedy {
+                String::new()
+            } else {
+                format!(" (Greedy/STBA {:.2}×)", greedy_ms / med)
+            };
+            println!(
+                "| {uavs} | {targets} | {} | {med:.2}{ratio} | {cov:.1} | {exp:.2} |",
+                kind.name()
+            );
+        }
+    }
+    // Opt on small instances: targets near σ so that a small fleet matters.
+    println!();
+    println!(
+        "| instance | planner | plan time (ms) | covered | expected accomplished (tasks/s) | MIP gap |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for seed in 1..=3u64 {
+        let mut m = Mission::random(seed, 12, 4, &scenarios);
+        m.area = [100.0, 100.0];
+        m.edge = a2uav_common::geometry::Point::new(50.0, 0.0);
+        for (i, t) in m.targets.iter_mut().enumerate() {
+            t.x = 20.0 + 20.0 * i as f64;
+            t.y = 25.0 + 15.0 * ((seed as usize + i) % 3) as f64;
+        }
+        for u in &mut m.uavs {
+            u.x = 50.0;
+            u.y = 0.0;
+        }
+        for kind in [PlannerKind::Greedy, PlannerKind::StbaM, PlannerKind::Opt] {
+            let t = Instant::now();
+            let f = plan_with(kind, &m, &q, &opts).expect("plan");
+            println!(
+                "| seed {seed}, 12 UAVs, 4 targets in 100×100 m | {} | {:.1} | {} | {:.2} | {} |",
+                kind.name(),
+                t.elapsed().as_secs_f64() * 1000.0,
+                f.predictions.iter().filter(|p| p.covered).count(),
+                f.expected_accomplished_per_s,
+                f.mip_gap
+                    .map_or("-".into(), |g| format!("{:.2}%", 100.0 * g))
+            );
+        }
+    }
+}

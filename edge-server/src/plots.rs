@@ -32,6 +32,7 @@ fn draw<DB: DrawingBackend>(
     y_label: &str,
     y_max: f64,
     series: &[Series],
+    legend: SeriesLabelPosition,
 ) -> Result<(), String> {
     let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
     root.fill(&WHITE).map_err(|e| err(&e))?;
@@ -65,7 +66,7 @@ fn draw<DB: DrawingBackend>(
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
+        .position(legend)
         .draw()
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
@@ -81,20 +82,19 @@ fn write_both(
 ) -> PlotResult {
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
-    draw(
-        BitMapBackend::new(&png, (900, 560)).into_drawing_area(),
-        title,
-        y_label,
-        y_max,
-        series,
-    )?;
-    draw(
-        SVGBackend::new(&svg, (900, 560)).into_drawing_area(),
-        title,
-        y_label,
-        y_max,
-        series,
-    )?;
+    // Accuracy falls at high levels (the lower left stays empty), size
+    // falls from the left (the upper right stays empty).
+    let legend = || {
+        if y_max == 100.0 {
+            SeriesLabelPosition::LowerLeft
+        } else {
+            SeriesLabelPosition::UpperRight
+        }
+    };
+    let area = BitMapBackend::new(&png, (900, 560)).into_drawing_area();
+    draw(area, title, y_label, y_max, series, legend())?;
+    let area = SVGBackend::new(&svg, (900, 560)).into_drawing_area();
+    draw(area, title, y_label, y_max, series, legend())?;
     Ok(vec![png, svg])
 }
 

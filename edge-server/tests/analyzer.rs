@@ -166,3 +166,21 @@ fn unknown_class_in_a_scenario_is_named() {
         "scenario \"space\": class n99999999 is not known to the model's label map"
     );
 }
+
+#[test]
+fn model_whose_input_disagrees_with_its_toml_is_refused_before_running() {
+    let dir = std::env::temp_dir().join(format!("a2uav-model-shape-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(repo().join("config/models/efficientnet-lite0.toml"))
+        .unwrap()
+        .replace("input_size = 224", "input_size = 300")
+        .replace("resize_shorter = 256", "resize_shorter = 342");
+    let spec = dir.join("wrong-size.toml");
+    std::fs::write(&spec, text).unwrap();
+    let err = Classifier::load(&spec, 1).unwrap_err().to_string();
+    assert!(
+        err.contains("wrong-size.toml") && err.contains("[N, 3, 300, 300]"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -133,3 +133,67 @@ fn plan_writes_validated_formations_and_drawings() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("\"pets\""));
 }
+
+#[test]
+fn shipped_small_mission_plans_with_every_planner() {
+    let dir = std::env::temp_dir().join(format!("a2uav-plan-small-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let q = write_q(&dir);
+    let mission = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/mission-small.toml");
+    // The shipped mission uses scenarios the test table lacks: rename them.
+    let text = std::fs::read_to_string(mission)
+        .unwrap()
+        .replace("\"search-and-rescue\"", "\"maritime\"");
+    let m = dir.join("mission.toml");
+    std::fs::write(&m, text).unwrap();
+    let out = edge()
+        .arg("plan")
+        .arg("--mission")
+        .arg(&m)
+        .arg("--qtable")
+        .arg(&q)
+        .args([
+            "--planner",
+            "opt",
+            "--planner",
+            "greedy",
+            "--time-limit",
+            "20",
+        ])
+        .arg("--out")
+        .arg(dir.join("plans"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let opt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plans/opt.json")).unwrap())
+            .unwrap();
+    assert!(
+        opt["mip_gap"].as_f64().unwrap() <= 0.01 + 1e-9,
+        "{}",
+        opt["mip_gap"]
+    );
+    // A target outside the area is refused, naming the field.
+    let bad = std::fs::read_to_string(&m)
+        .unwrap()
+        .replace("x = 95.0", "x = 950.0");
+    std::fs::write(&m, bad).unwrap();
+    let out = edge()
+        .arg("plan")
+        .arg("--mission")
+        .arg(&m)
+        .arg("--qtable")
+        .arg(&q)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("mission.toml: field `target[2]`") && err.contains("outside"),
+        "{err}"
+    );
+}

@@ -2,17 +2,24 @@
 //! given the formation's links.
 //!
 //! Targets are taken in ascending order of their best-quality load
-//! (bytes at level 1 × fps). For each, B is the smallest residual capacity
-//! on its path to σ; the chosen level is the highest-quality one whose load
-//! fits min(B, best-quality load); its load is then subtracted from every
-//! link of the path, and L(t) = Q(s, 1) − Q(s, l) is its accuracy loss.
+//! (bytes at level 1 × fps). For each, B is its *per-target* bottleneck
+//! bandwidth: over the links of its path to σ, the smallest residual
+//! capacity divided by the number of targets still to be served through
+//! that link. The chosen level is the highest-quality one whose load fits
+//! min(B, best-quality load); its load is then subtracted from every link of
+//! the path, and L(t) = Q(s, 1) − Q(s, l) is its accuracy loss. Together
+//! with the ascending order this is water-filling: a light target takes less
+//! than its share and leaves the rest to the heavier ones behind it. (Taking
+//! B as the whole residual instead lets the first targets starve the later
+//! ones; on the sample Q table that made Greedy lose to M-STBA.)
 //! When not even level 100 fits, the watcher sends level 100 anyway and the
 //! target is marked **overloaded**: only the share B / load of its tasks is
 //! expected to get through, and that share is what the prediction counts.
 //!
 //! With [`Levels::Fixed`] (the STBA baselines) every watcher uses one level
-//! and is overloaded whenever it does not fit; [`Levels::Given`] takes the
-//! levels the MILP chose and only evaluates them.
+//! and is overloaded whenever it does not fit what is left of its path;
+//! [`Levels::Given`] takes the levels the MILP chose and only evaluates them.
+//! Neither chooses, so both compare loads with the whole residual.
 
 use a2uav_common::CompressionLevel;
 use a2uav_common::formation::TargetPrediction;
@@ -74,13 +81,28 @@ pub fn compression(
         }
     }
     watchers.sort_by(|a, b| (a.2[0].mean_bytes).total_cmp(&b.2[0].mean_bytes));
+    // Targets still to be served through each link.
+    let mut users = vec![0usize; layout.len()];
+    for &(node, _, _) in &watchers {
+        for i in layout.path_to_edge(node) {
+            users[i] += 1;
+        }
+    }
     let mut out = Vec::with_capacity(watchers.len());
     for (node, t, qs) in watchers {
         let path = layout.path_to_edge(node);
+        // Fair shares decide levels; given levels only need to fit.
+        let share_of = |i: usize| match levels_rule {
+            Levels::Adaptive => users[i].max(1) as f64,
+            Levels::Fixed(_) | Levels::Given(_) => 1.0,
+        };
         let b = path
             .iter()
-            .map(|&i| residual[i])
+            .map(|&i| residual[i] / share_of(i))
             .fold(f64::INFINITY, f64::min);
+        for &i in &path {
+            users[i] -= 1;
+        }
         let best = &qs[0];
         let fits = |e: &&QEntry| e.mean_bytes * m.fps <= b.min(best.mean_bytes * m.fps) + 1e-9;
         let fixed = match levels_rule {

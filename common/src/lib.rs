@@ -17,6 +17,7 @@
 //! - [`formation`]: a plan (positions, roles, next hops, levels) and its validation.
 //! - [`mission_items`]: a UAV's assignment as MAVLink mission items and back.
 //! - [`mission_protocol`]: the mission upload receiver as a state machine.
+//! - [`mission_upload`]: the mission upload sender as a state machine.
 //! - [`fleet`]: the static fleet description (who watches what, who relays
 //!   to whom) and its validation as a tree rooted at the edge.
 //! - `connection` (feature `tokio`): the one place bytes come off a socket
@@ -42,6 +43,7 @@ pub mod level;
 pub mod mission;
 pub mod mission_items;
 pub mod mission_protocol;
+pub mod mission_upload;
 pub mod qtable;
 pub mod scenario;
 pub mod uav_to_edge;

@@ -1,0 +1,309 @@
+//! The sending end of the MAVLink mission upload protocol, sans-IO: what the
+//! edge runs for every UAV when it pushes a plan.
+//!
+//! [`MissionSender::start`] yields `MISSION_COUNT`; each `MISSION_REQUEST_INT`
+//! (or legacy `MISSION_REQUEST`) is answered with that `MISSION_ITEM_INT`;
+//! the upload ends on `MISSION_ACK`, with success only for
+//! `MAV_MISSION_ACCEPTED` and the receiver's result otherwise. If the
+//! receiver stays silent, `MISSION_COUNT` is sent again every 1.5 s before
+//! the first request, and the upload fails after 5 silent periods.
+
+// Legacy MISSION_REQUEST is deprecated in MAVLink but receivers still send it.
+#![allow(deprecated)]
+
+use std::time::Instant;
+
+use mavlink::dialects::common::{
+    MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavMessage, MavMissionResult, MavMissionType,
+};
+
+use crate::mission_protocol::{ITEM_TIMEOUT, Peer, RETRIES};
+
+/// How an upload ended.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum UploadError {
+    #[error("vehicle answered {0:?}")]
+    Rejected(MavMissionResult),
+    #[error("vehicle silent after {RETRIES} retries")]
+    Timeout,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum SenderOutput {
+    Send { peer: Peer, msg: MavMessage },
+    Finished(Result<(), UploadError>),
+}
+
+#[derive(Debug, Clone)]
+pub struct MissionSender {
+    target: Peer,
+    mission_type: MavMissionType,
+    items: Vec<MISSION_ITEM_INT_DATA>,
+    last_activity: Instant,
+    retries: u8,
+    requested_any: bool,
+    /// Highest item requested so far, for progress reports.
+    pub progress: usize,
+    done: Option<Result<(), UploadError>>,
+}
+
+impl MissionSender {
+    /// An upload of `items` (renumbered and re-addressed here) to `target`.
+    pub fn new(
+        target: Peer,
+        mission_type: MavMissionType,
+        items: &[MISSION_ITEM_INT_DATA],
+        now: Instant,
+    ) -> Self {
+        let items = items
+            .iter()
+            .enumerate()
+            .map(|(seq, i)| MISSION_ITEM_INT_DATA {
+                seq: seq as u16,
+                target_system: target.0,
+                target_component: target.1,
+                mission_type,
+                ..i.clone()
+            })
+            .collect();
+        Self {
+            target,
+            mission_type,
+            items,
+            last_activity: now,
+            retries: 0,
+            requested_any: false,
+            progress: 0,
+            done: None,
+        }
+    }
+
+    fn count(&self) -> SenderOutput {
+        SenderOutput::Send {
+            peer: self.target,
+            msg: MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                count: self.items.len() as u16,
+                target_system: self.target.0,
+                target_component: self.target.1,
+                mission_type: self.mission_type,
+                opaque_id: 0,
+            }),
+        }
+    }
+
+    /// The first message of the upload.
+    pub fn start(&mut self) -> Vec<SenderOutput> {
+        vec![self.count()]
+    }
+
+    pub fn result(&self) -> Option<Result<(), UploadError>> {
+        self.done
+    }
+
+    pub fn poll_timeout(&self) -> Option<Instant> {
+        self.done
+            .is_none()
+            .then(|| self.last_activity + ITEM_TIMEOUT)
+    }
+
+    fn finish(&mut self, r: Result<(), UploadError>) -> Vec<SenderOutput> {
+        self.done = Some(r);
+        vec![SenderOutput::Finished(r)]
+    }
+
+    pub fn handle(&mut self, now: Instant, from: Peer, msg: &MavMessage) -> Vec<SenderOutput> {
+        if self.done.is_some() || from.0 != self.target.0 {
+            return Vec::new();
+        }
+        let seq = match msg {
+            MavMessage::MISSION_REQUEST_INT(r) if r.mission_type == self.mission_type => r.seq,
+            MavMessage::MISSION_REQUEST(r) if r.mission_type == self.mission_type => r.seq,
+            MavMessage::MISSION_ACK(a) if a.mission_type == self.mission_type => {
+                return if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
+                    self.finish(Ok(()))
+                } else {
+                    self.finish(Err(UploadError::Rejected(a.mavtype)))
+                };
+            }
+            _ => return Vec::new(),
+        };
+        let Some(item) = self.items.get(usize::from(seq)) else {
+            return Vec::new();
+        };
+        self.last_activity = now;
+        self.retries = 0;
+        self.requested_any = true;
+        self.progress = self.progress.max(usize::from(seq) + 1);
+        vec![SenderOutput::Send {
+            peer: self.target,
+            msg: MavMessage::MISSION_ITEM_INT(item.clone()),
+        }]
+    }
+
+    pub fn handle_timeout(&mut self, now: Instant) -> Vec<SenderOutput> {
+        if self.done.is_some() || now < self.last_activity + ITEM_TIMEOUT {
+            return Vec::new();
+        }
+        if self.retries >= RETRIES {
+            return self.finish(Err(UploadError::Timeout));
+        }
+        self.retries += 1;
+        self.last_activity = now;
+        if self.requested_any {
+            // The receiver drives re-requests; silence here is only counted.
+            Vec::new()
+        } else {
+            vec![self.count()]
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mission_items::{Assignment, Home, encode};
+    use crate::mission_protocol::{MissionReceiver, Output};
+    use std::time::Duration;
+
+    const EDGE: Peer = (250, 190);
+    const UAV: Peer = (3, 191);
+
+    fn items() -> Vec<MISSION_ITEM_INT_DATA> {
+        let a = Assignment {
+            position: crate::geometry::Point::new(40.0, 30.0),
+            altitude_m: 20.0,
+            role: crate::formation::PlanRole::Relay,
+            target: None,
+            level: None,
+            next_hop: crate::fleet::NextHop::Uav(1),
+        };
+        encode(
+            &a,
+            Home {
+                lat_deg: 45.0,
+                lon_deg: 7.0,
+            },
+            UAV,
+        )
+    }
+
+    /// Runs sender and receiver against each other; `drop_nth` loses that
+    /// message (counted over both directions).
+    fn run(drop: &[usize]) -> (Option<Result<(), UploadError>>, MissionReceiver) {
+        let mut t = Instant::now();
+        let mut tx = MissionSender::new(UAV, MavMissionType::MAV_MISSION_TYPE_MISSION, &items(), t);
+        let mut rx = MissionReceiver::new(UAV);
+        let mut to_rx: Vec<MavMessage> = tx
+            .start()
+            .into_iter()
+            .filter_map(|o| match o {
+                SenderOutput::Send { msg, .. } => Some(msg),
+                SenderOutput::Finished(_) => None,
+            })
+            .collect();
+        let mut n = 0;
+        for _ in 0..200 {
+            let mut to_tx = Vec::new();
+            for m in to_rx.drain(..) {
+                n += 1;
+                if drop.contains(&n) {
+                    continue;
+                }
+                for o in rx.handle(t, EDGE, &m) {
+                    if let Output::Send { msg, .. } = o {
+                        to_tx.push(msg);
+                    }
+                }
+            }
+            for m in to_tx {
+                n += 1;
+                if drop.contains(&n) {
+                    continue;
+                }
+                for o in tx.handle(t, UAV, &m) {
+                    if let SenderOutput::Send { msg, .. } = o {
+                        to_rx.push(msg);
+                    }
+                }
+            }
+            if tx.result().is_some() {
+                break;
+            }
+            if to_rx.is_empty() {
+                t += Duration::from_millis(1600);
+                for o in rx.handle_timeout(t) {
+                    if let Output::Send { msg, .. } = o {
+                        for o in tx.handle(t, UAV, &msg) {
+                            if let SenderOutput::Send { msg, .. } = o {
+                                to_rx.push(msg);
+                            }
+                        }
+                    }
+                }
+                for o in tx.handle_timeout(t) {
+                    if let SenderOutput::Send { msg, .. } = o {
+                        to_rx.push(msg);
+                    }
+                }
+            }
+        }
+        (tx.result(), rx)
+    }
+
+    #[test]
+    fn upload_completes_against_our_receiver() {
+        let (r, rx) = run(&[]);
+        assert_eq!(r, Some(Ok(())));
+        assert_eq!(
+            rx.mission(MavMissionType::MAV_MISSION_TYPE_MISSION),
+            items().as_slice()
+        );
+    }
+
+    #[test]
+    fn upload_survives_lost_messages() {
+        // Lose the COUNT, then an item, then a request: retries recover.
+        for drop in [&[1usize][..], &[3], &[4], &[2, 5]] {
+            let (r, rx) = run(drop);
+            assert_eq!(r, Some(Ok(())), "dropping {drop:?}");
+            assert_eq!(
+                rx.mission(MavMissionType::MAV_MISSION_TYPE_MISSION).len(),
+                2
+            );
+        }
+    }
+
+    #[test]
+    fn error_ack_and_silence_fail_the_upload() {
+        let t = Instant::now();
+        let mut tx = MissionSender::new(UAV, MavMissionType::MAV_MISSION_TYPE_MISSION, &items(), t);
+        tx.start();
+        let ack = MavMessage::MISSION_ACK(mavlink::dialects::common::MISSION_ACK_DATA {
+            target_system: EDGE.0,
+            target_component: EDGE.1,
+            mavtype: MavMissionResult::MAV_MISSION_NO_SPACE,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            opaque_id: 0,
+        });
+        assert_eq!(
+            tx.handle(t, UAV, &ack),
+            vec![SenderOutput::Finished(Err(UploadError::Rejected(
+                MavMissionResult::MAV_MISSION_NO_SPACE
+            )))]
+        );
+        let mut tx = MissionSender::new(UAV, MavMissionType::MAV_MISSION_TYPE_MISSION, &items(), t);
+        tx.start();
+        let mut now = t;
+        let mut counts = 0;
+        while tx.result().is_none() {
+            now += ITEM_TIMEOUT;
+            counts += tx
+                .handle_timeout(now)
+                .iter()
+                .filter(|o| matches!(o, SenderOutput::Send { .. }))
+                .count();
+        }
+        assert_eq!(counts, usize::from(RETRIES), "COUNT resent on silence");
+        assert_eq!(tx.result(), Some(Err(UploadError::Timeout)));
+    }
+}

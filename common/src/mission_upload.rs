@@ -28,6 +28,8 @@ pub enum UploadError {
     Timeout,
 }
 
+/// What the caller must do (see [`crate::mission_protocol::Output`] on size).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum SenderOutput {
     Send { peer: Peer, msg: MavMessage },

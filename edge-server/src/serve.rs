@@ -246,38 +246,35 @@ fn worker(
         let payloads: Vec<&[u8]> = batch.iter().map(|j| j.payload.as_slice()).collect();
         let preds = clf.classify_jpegs(&payloads);
         let completion_us = now_us();
-        let mut acc = lock(accounting);
-        match preds {
-            Ok(preds) => {
-                for (job, pred) in batch.iter().zip(preds) {
-                    if let Err(e) = &pred {
+        // A failed batch counts every task in it as undecodable.
+        let predicted: Vec<Option<u16>> = match preds {
+            Ok(preds) => batch
+                .iter()
+                .zip(preds)
+                .map(|(job, pred)| match pred {
+                    Ok(p) => Some(p.class),
+                    Err(e) => {
                         warn!(origin = job.header.origin_uav, id = job.header.task_id, error = %e, "undecodable task");
+                        None
                     }
-                    acc.record(&Outcome {
-                        origin_uav: job.header.origin_uav,
-                        target_id: job.header.target_id,
-                        created_us: job.header.created_us,
-                        arrival_us: job.arrival_us,
-                        completion_us,
-                        predicted: pred.ok().map(|p| p.class),
-                        ground_truth: job.header.ground_truth,
-                    });
-                }
-            }
+                })
+                .collect(),
             Err(e) => {
                 warn!(error = %e, batch = batch.len(), "inference failed; tasks counted as undecodable");
-                for job in &batch {
-                    acc.record(&Outcome {
-                        origin_uav: job.header.origin_uav,
-                        target_id: job.header.target_id,
-                        created_us: job.header.created_us,
-                        arrival_us: job.arrival_us,
-                        completion_us,
-                        predicted: None,
-                        ground_truth: job.header.ground_truth,
-                    });
-                }
+                vec![None; batch.len()]
             }
+        };
+        let mut acc = lock(accounting);
+        for (job, predicted) in batch.iter().zip(predicted) {
+            acc.record(&Outcome {
+                origin_uav: job.header.origin_uav,
+                target_id: job.header.target_id,
+                created_us: job.header.created_us,
+                arrival_us: job.arrival_us,
+                completion_us,
+                predicted,
+                ground_truth: job.header.ground_truth,
+            });
         }
         drop(acc);
         batch.clear();

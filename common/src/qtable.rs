@@ -131,6 +131,43 @@ impl QTable {
     }
 }
 
+impl QTable {
+    /// A smooth synthetic table over every level, for tests and benchmarks
+    /// that need no dataset: for each `(scenario, k)`, accuracy falls
+    /// linearly as 0.9 − k·l/100 and the size quadratically from 155 kB to
+    /// 5 kB.
+    pub fn synthetic(scenarios: &[(&str, f64)]) -> Self {
+        let profile = |k: f64| ScenarioProfile {
+            classes: vec![],
+            levels: CompressionLevel::all()
+                .map(|l| {
+                    let x = f64::from(l.get()) / 100.0;
+                    QEntry {
+                        level: l,
+                        accuracy: (0.9 - k * x).max(0.0),
+                        ci95: [0.0, 1.0],
+                        mean_bytes: 150_000.0 * (1.0 - x).powi(2) + 5_000.0,
+                        images: 5,
+                        per_class: BTreeMap::new(),
+                    }
+                })
+                .collect(),
+        };
+        Self {
+            version: QTABLE_VERSION,
+            model: "synthetic".into(),
+            dataset: "none".into(),
+            levels: CompressionLevel::all().collect(),
+            scenarios: scenarios
+                .iter()
+                .map(|(n, k)| ((*n).to_owned(), profile(*k)))
+                .collect(),
+            images: vec![],
+            skipped: vec![],
+        }
+    }
+}
+
 /// 95% Wilson score interval for `k` successes in `n` trials.
 pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
     if n == 0 {

@@ -8,42 +8,9 @@
 
 use std::time::Instant;
 
-use a2uav_common::CompressionLevel;
 use a2uav_common::mission::Mission;
-use a2uav_common::qtable::{QEntry, QTABLE_VERSION, QTable, ScenarioProfile};
+use a2uav_common::qtable::QTable;
 use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
-
-fn synthetic() -> QTable {
-    let prof = |k: f64| ScenarioProfile {
-        classes: vec![],
-        levels: CompressionLevel::all()
-            .map(|l| {
-                let x = f64::from(l.get()) / 100.0;
-                QEntry {
-                    level: l,
-                    accuracy: (0.9 - k * x).max(0.0),
-                    ci95: [0.0, 1.0],
-                    mean_bytes: 160_000.0 * (1.0 - x).powi(2) + 4_000.0,
-                    images: 5,
-                    per_class: Default::default(),
-                }
-            })
-            .collect(),
-    };
-    QTable {
-        version: QTABLE_VERSION,
-        model: "synthetic".into(),
-        dataset: "none".into(),
-        levels: CompressionLevel::all().collect(),
-        scenarios: [
-            ("maritime".to_string(), prof(0.3)),
-            ("tools".to_string(), prof(0.8)),
-        ]
-        .into(),
-        images: vec![],
-        skipped: vec![],
-    }
-}
 
 fn main() {
     let path = std::env::args()
@@ -53,7 +20,7 @@ fn main() {
     let q = std::fs::read_to_string(&path)
         .ok()
         .and_then(|t| QTable::from_json(&t).ok())
-        .unwrap_or_else(synthetic);
+        .unwrap_or_else(|| QTable::synthetic(&[("maritime", 0.3), ("tools", 0.8)]));
     let scenarios: Vec<String> = q
         .scenarios
         .keys()

@@ -46,37 +46,7 @@ fn missing_deadline_is_explained() {
 
 /// A small Q table on disk (two scenarios, every level).
 fn write_q(dir: &std::path::Path) -> std::path::PathBuf {
-    use a2uav_common::CompressionLevel;
-    use a2uav_common::qtable::{QEntry, QTABLE_VERSION, QTable, ScenarioProfile};
-    let prof = |k: f64| ScenarioProfile {
-        classes: vec![],
-        levels: CompressionLevel::all()
-            .map(|l| {
-                let x = f64::from(l.get()) / 100.0;
-                QEntry {
-                    level: l,
-                    accuracy: 0.9 - k * x,
-                    ci95: [0.0, 1.0],
-                    mean_bytes: 150_000.0 * (1.0 - x).powi(2) + 5_000.0,
-                    images: 5,
-                    per_class: Default::default(),
-                }
-            })
-            .collect(),
-    };
-    let q = QTable {
-        version: QTABLE_VERSION,
-        model: "test".into(),
-        dataset: "none".into(),
-        levels: CompressionLevel::all().collect(),
-        scenarios: [
-            ("maritime".to_string(), prof(0.2)),
-            ("tools".to_string(), prof(0.7)),
-        ]
-        .into(),
-        images: vec![],
-        skipped: vec![],
-    };
+    let q = a2uav_common::qtable::QTable::synthetic(&[("maritime", 0.2), ("tools", 0.7)]);
     let p = dir.join("q.json");
     std::fs::write(&p, q.to_json()).unwrap();
     p

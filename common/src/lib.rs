@@ -10,6 +10,7 @@
 //! - [`level`]: the paper's compression level l ∈ 1..=100 (JPEG quality
 //!   101 − l; level 1 is the best quality).
 //! - [`labels`]: ImageNet wnid ↔ class index, and dataset file naming.
+//! - [`qgc`]: QGroundControl `.plan` files for a UAV's mission.
 //! - [`qtable`]: the A²-TA table Q(s, l) the analyzer writes and planners read.
 //! - [`scenario`]: the paper's application scenarios (sets of classes).
 //! - [`geometry`]: points, relay chains, Fermat points.
@@ -44,6 +45,7 @@ pub mod mission;
 pub mod mission_items;
 pub mod mission_protocol;
 pub mod mission_upload;
+pub mod qgc;
 pub mod qtable;
 pub mod scenario;
 pub mod uav_to_edge;

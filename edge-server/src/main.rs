@@ -120,6 +120,15 @@ struct PlanArgs {
     /// Also write the generated mission here (with --random-mission).
     #[arg(long)]
     save_mission: Option<PathBuf>,
+    /// Also write a QGroundControl `.plan` per active UAV into this folder.
+    #[arg(long)]
+    qgc: Option<PathBuf>,
+    /// Geodetic position of σ for --qgc, `LAT,LON` in degrees.
+    #[arg(long, default_value = "47.397742,8.545594")]
+    home: String,
+    /// Flight altitude for --qgc, metres above home.
+    #[arg(long, default_value_t = 20.0)]
+    altitude: f32,
     /// Opt: solver time limit in seconds.
     #[arg(long, default_value_t = 30.0)]
     time_limit: f64,
@@ -187,6 +196,44 @@ fn load_mission(p: &PathBuf) -> anyhow::Result<a2uav_common::mission::Mission> {
     }
 }
 
+/// Writes `DIR/PLANNER-uav-ID.plan` for every active UAV of `f`.
+fn write_qgc(
+    f: &a2uav_common::formation::Formation,
+    dir: &std::path::Path,
+    home: &str,
+    altitude: f32,
+) -> anyhow::Result<()> {
+    use a2uav_common::formation::PlanRole;
+    use a2uav_common::mission_items::{Assignment, Home, encode};
+    let (lat, lon) = home
+        .split_once(',')
+        .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)))
+        .filter(|(a, b)| a.abs() <= 90.0 && b.abs() <= 180.0)
+        .ok_or_else(|| anyhow::anyhow!("--home: expected LAT,LON in degrees, got {home:?}"))?;
+    let home = Home {
+        lat_deg: lat,
+        lon_deg: lon,
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("{}", dir.display()))?;
+    for u in f.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
+        let a = Assignment {
+            position: u.pos(),
+            altitude_m: altitude,
+            role: u.role,
+            target: u.target,
+            level: u.level,
+            next_hop: u.next_hop.unwrap_or(a2uav_common::fleet::NextHop::Edge),
+        };
+        let sys = u8::try_from(u.id)
+            .map_err(|_| anyhow::anyhow!("UAV {} is not a MAVLink system id (1..=255)", u.id))?;
+        let v = a2uav_common::qgc::plan_file(&encode(&a, home, (sys, 191)), home, 5.0);
+        let p = dir.join(format!("{}-uav-{}.plan", f.planner, u.id));
+        std::fs::write(&p, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("{}", p.display()))?;
+    }
+    Ok(())
+}
+
 fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
     use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
     anyhow::ensure!(a.time_limit > 0.0, "--time-limit: expected seconds > 0");
@@ -247,6 +294,9 @@ fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
                 a2uav_edge::plots::formation_plot(&f, mission.area, &p)
                     .map_err(anyhow::Error::msg)?;
             }
+        }
+        if let Some(dir) = &a.qgc {
+            write_qgc(&f, dir, &a.home, a.altitude)?;
         }
         let active = f
             .uavs

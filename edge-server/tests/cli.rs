@@ -70,6 +70,8 @@ fn plan_writes_validated_formations_and_drawings() {
         .arg(dir.join("plans"))
         .arg("--svg")
         .arg(dir.join("plans/f.svg"))
+        .arg("--qgc")
+        .arg(dir.join("qgc"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -89,6 +91,20 @@ fn plan_writes_validated_formations_and_drawings() {
         let svg = std::fs::read_to_string(dir.join(format!("plans/{planner}.svg"))).unwrap();
         assert!(svg.starts_with("<svg"), "{planner}.svg");
     }
+    // One QGroundControl plan per active UAV, waypoint first.
+    let qgc: Vec<_> = std::fs::read_dir(dir.join("qgc"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert!(
+        qgc.iter()
+            .any(|p| p.to_str().unwrap().contains("greedy-uav-")),
+        "{qgc:?}"
+    );
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&qgc[0]).unwrap()).unwrap();
+    assert_eq!(plan["fileType"], "Plan");
+    assert_eq!(plan["mission"]["items"][0]["command"], 16);
     // A scenario the Q table lacks is an error naming it.
     let out = edge()
         .args([

@@ -7,7 +7,7 @@
 
 use std::net::SocketAddr;
 
-use a2uav_common::connection::{FrameReader, ReadError};
+use a2uav_common::connection::FrameReader;
 use a2uav_common::uav_to_edge::{Limits, peek_route};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, watch};
@@ -72,14 +72,10 @@ async fn read_child(
                 return;
             }
             Err(e) => {
-                warn_bad_peer(peer, &e);
+                warn!(%peer, error = %e, "closing child connection");
                 stats.update(|s| s.bad_child_connections += 1);
                 return;
             }
         }
     }
-}
-
-fn warn_bad_peer(peer: SocketAddr, e: &ReadError) {
-    warn!(%peer, error = %e, "closing child connection");
 }

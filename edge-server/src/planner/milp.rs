@@ -153,12 +153,14 @@ pub fn opt(
     cand.extend(relays);
     let n = cand.len();
 
-    let mut levels = opts.levels.clone();
-    levels.extend(
+    // Greedy's levels per target: offered to the MILP and used as its start.
+    let warm_levels: BTreeMap<usize, CompressionLevel> =
         super::compression::compression(warm, m, q, super::compression::Levels::Adaptive)?
             .iter()
-            .filter_map(|c| c.prediction.level),
-    );
+            .filter_map(|c| Some((warm.nodes[c.node].watch?, c.prediction.level?)))
+            .collect();
+    let mut levels = opts.levels.clone();
+    levels.extend(warm_levels.values().copied());
     levels.sort_unstable();
     levels.dedup();
 
@@ -174,11 +176,6 @@ pub fn opt(
     };
     // Warm-start lookups.
     let warm_at = |p: Point| warm.nodes.iter().position(|w| w.pos.dist(p) < 0.5);
-    let warm_levels: BTreeMap<usize, CompressionLevel> =
-        super::compression::compression(warm, m, q, super::compression::Levels::Adaptive)?
-            .iter()
-            .filter_map(|c| Some((warm.nodes[c.node].watch?, c.prediction.level?)))
-            .collect();
 
     let y: Vec<Option<Col>> = (0..n)
         .map(|p| {

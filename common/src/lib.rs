@@ -19,6 +19,8 @@
 //! - [`mission_items`]: a UAV's assignment as MAVLink mission items and back.
 //! - [`mission_protocol`]: the mission upload receiver as a state machine.
 //! - [`mission_upload`]: the mission upload sender as a state machine.
+//! - [`timesync`]: clock offset estimation from MAVLink `TIMESYNC` replies.
+//! - `mavlink_link` (feature `tokio`): a MAVLink endpoint (UDP, serial), signed or not.
 //! - [`fleet`]: the static fleet description (who watches what, who relays
 //!   to whom) and its validation as a tree rooted at the edge.
 //! - `connection` (feature `tokio`): the one place bytes come off a socket
@@ -41,6 +43,8 @@ pub mod formation;
 pub mod geometry;
 pub mod labels;
 pub mod level;
+#[cfg(feature = "tokio")]
+pub mod mavlink_link;
 pub mod mission;
 pub mod mission_items;
 pub mod mission_protocol;
@@ -48,6 +52,7 @@ pub mod mission_upload;
 pub mod qgc;
 pub mod qtable;
 pub mod scenario;
+pub mod timesync;
 pub mod uav_to_edge;
 
 pub use level::CompressionLevel;

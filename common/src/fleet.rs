@@ -22,8 +22,42 @@ pub struct Fleet {
     /// Task deadline Δ in milliseconds (paper testbed: 100–500 ms).
     pub deadline_ms: u64,
     pub edge: EdgeEntry,
+    /// The MAVLink control plane; without it the routing above is static.
+    #[serde(default)]
+    pub mavlink: Option<MavlinkSection>,
     #[serde(rename = "uav")]
     pub uavs: Vec<UavEntry>,
+}
+
+/// `[mavlink]`: where the edge's control endpoint is and how plans map to
+/// the globe. MAVLink system id = UAV id (1..=255).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkSection {
+    /// The edge's MAVLink UDP endpoint (`host:port`); agents send there.
+    pub edge: String,
+    /// σ's location, `[lat, lon]` in degrees. Plans are metres from σ
+    /// (x east, y north); UAVs take off from σ.
+    #[serde(default = "default_home")]
+    pub home: [f64; 2],
+    /// Flight altitude above home, metres.
+    #[serde(default = "default_altitude")]
+    pub altitude_m: f32,
+    /// File holding the fleet's MAVLink 2 signing key (64 hex digits or a
+    /// passphrase; relative to the fleet file). Unset: unsigned.
+    #[serde(default)]
+    pub signing_key_file: Option<std::path::PathBuf>,
+}
+
+/// PX4 SITL's default home (Zürich), a common choice for loopback tests.
+pub const DEFAULT_HOME: [f64; 2] = [47.397_742, 8.545_594];
+
+fn default_home() -> [f64; 2] {
+    DEFAULT_HOME
+}
+
+fn default_altitude() -> f32 {
+    20.0
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -115,6 +149,33 @@ impl Validate for Fleet {
         }
         if self.edge.data_addr.trim().is_empty() {
             return Err(FieldError::new("edge.data_addr", "expected host:port"));
+        }
+        if let Some(m) = &self.mavlink {
+            if m.edge.parse::<std::net::SocketAddr>().is_err() {
+                return Err(FieldError::new(
+                    "mavlink.edge",
+                    format!("expected an IP:port UDP address, got {:?}", m.edge),
+                ));
+            }
+            let [lat, lon] = m.home;
+            if !(lat.abs() <= 90.0 && lon.abs() <= 180.0) {
+                return Err(FieldError::new(
+                    "mavlink.home",
+                    "expected [lat, lon] in degrees (|lat| <= 90, |lon| <= 180)",
+                ));
+            }
+            if !(m.altitude_m > 0.0 && m.altitude_m <= 500.0) {
+                return Err(FieldError::new(
+                    "mavlink.altitude_m",
+                    "expected 0 < altitude <= 500 m",
+                ));
+            }
+            if let Some(u) = self.uavs.iter().find(|u| u.id == 0 || u.id > 255) {
+                return Err(FieldError::new(
+                    "uav.id",
+                    format!("UAV id {} is not a MAVLink system id (1..=255)", u.id),
+                ));
+            }
         }
         if self.uavs.is_empty() {
             return Err(FieldError::new(

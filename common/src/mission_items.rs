@@ -18,7 +18,9 @@
 //! decodes. Autopilots reject unknown commands: strip the `USER_1` items
 //! with [`autopilot_items`] before forwarding.
 
-use mavlink::dialects::common::{MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMissionType};
+use mavlink::dialects::common::{
+    MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMissionResult, MavMissionType,
+};
 
 use crate::fleet::NextHop;
 use crate::formation::PlanRole;
@@ -210,6 +212,45 @@ pub fn decode(
         level,
         next_hop,
     })
+}
+
+impl MissionDecodeError {
+    /// The `MISSION_ACK` result an uploader gets for this error.
+    pub fn mission_result(&self) -> MavMissionResult {
+        match self {
+            Self::NoWaypoint | Self::NoAssignment => MavMissionResult::MAV_MISSION_INVALID,
+            Self::UnsupportedFrame(_) => MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME,
+            Self::BadParam(p) if p.starts_with("param1") => {
+                MavMissionResult::MAV_MISSION_INVALID_PARAM1
+            }
+            Self::BadParam(p) if p.starts_with("param2") => {
+                MavMissionResult::MAV_MISSION_INVALID_PARAM2
+            }
+            Self::BadParam(p) if p.starts_with("param3") => {
+                MavMissionResult::MAV_MISSION_INVALID_PARAM3
+            }
+            Self::BadParam(p) if p.starts_with("param4") => {
+                MavMissionResult::MAV_MISSION_INVALID_PARAM4
+            }
+            Self::BadParam(_) => MavMissionResult::MAV_MISSION_INVALID,
+        }
+    }
+}
+
+/// A [`crate::mission_protocol::Check`] for an agent: a mission (type
+/// MISSION) is accepted only if it decodes to an assignment; fences and
+/// rally points pass through.
+pub fn check(t: MavMissionType, items: &[MISSION_ITEM_INT_DATA]) -> Result<(), MavMissionResult> {
+    if t != MavMissionType::MAV_MISSION_TYPE_MISSION {
+        return Ok(());
+    }
+    let origin = Home {
+        lat_deg: 0.0,
+        lon_deg: 0.0,
+    };
+    decode(items, origin)
+        .map(|_| ())
+        .map_err(|e| e.mission_result())
 }
 
 #[cfg(test)]

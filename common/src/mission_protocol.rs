@@ -68,12 +68,17 @@ struct Upload {
     retries: u8,
 }
 
+/// A check a complete mission must pass before it replaces the stored one;
+/// its error is the result the uploader gets.
+pub type Check = fn(MavMissionType, &[MISSION_ITEM_INT_DATA]) -> Result<(), MavMissionResult>;
+
 /// The receiver for one vehicle (system, component).
 #[derive(Debug, Clone)]
 pub struct MissionReceiver {
     me: Peer,
     upload: Option<Upload>,
     stores: BTreeMap<u8, Vec<MISSION_ITEM_INT_DATA>>,
+    check: Option<Check>,
 }
 
 fn type_key(t: MavMissionType) -> u8 {
@@ -133,6 +138,16 @@ impl MissionReceiver {
             me,
             upload: None,
             stores: BTreeMap::new(),
+            check: None,
+        }
+    }
+
+    /// A receiver that answers a complete mission failing `check` with the
+    /// check's result and keeps the previous mission.
+    pub fn with_check(me: Peer, check: Check) -> Self {
+        Self {
+            check: Some(check),
+            ..Self::new(me)
         }
     }
 
@@ -267,6 +282,15 @@ impl MissionReceiver {
             let Some(done) = self.upload.take() else {
                 return Vec::new();
             };
+            if let Some(Err(r)) = self.check.map(|c| c(done.mission_type, &done.items)) {
+                return vec![
+                    self.ack(from, done.mission_type, r),
+                    Output::Failed {
+                        peer: from,
+                        reason: r,
+                    },
+                ];
+            }
             self.stores
                 .insert(type_key(done.mission_type), done.items.clone());
             return vec![
@@ -394,6 +418,40 @@ mod tests {
             2
         );
         assert!(rx.poll_timeout().is_none());
+    }
+
+    #[test]
+    fn a_mission_failing_the_check_is_refused_and_the_old_one_kept() {
+        let t0 = Instant::now();
+        let mut rx = MissionReceiver::with_check(ME, crate::mission_items::check);
+        let good = items();
+        for m in [count(2), MavMessage::MISSION_ITEM_INT(good[0].clone())] {
+            rx.handle(t0, GCS, &m);
+        }
+        rx.handle(t0, GCS, &MavMessage::MISSION_ITEM_INT(good[1].clone()));
+        assert_eq!(
+            rx.mission(MavMissionType::MAV_MISSION_TYPE_MISSION),
+            &good[..]
+        );
+        // Level 250 in param3 is out of range.
+        let mut bad = good.clone();
+        bad[1].param3 = 250.0;
+        rx.handle(t0, GCS, &count(2));
+        rx.handle(t0, GCS, &MavMessage::MISSION_ITEM_INT(bad[0].clone()));
+        let out = rx.handle(t0, GCS, &MavMessage::MISSION_ITEM_INT(bad[1].clone()));
+        assert_eq!(
+            acked(&out),
+            Some(MavMissionResult::MAV_MISSION_INVALID_PARAM3)
+        );
+        assert!(!out.iter().any(|o| matches!(o, Output::Completed { .. })));
+        assert_eq!(
+            rx.mission(MavMissionType::MAV_MISSION_TYPE_MISSION),
+            &good[..]
+        );
+        // A waypoint alone is not an assignment.
+        rx.handle(t0, GCS, &count(1));
+        let out = rx.handle(t0, GCS, &MavMessage::MISSION_ITEM_INT(good[0].clone()));
+        assert_eq!(acked(&out), Some(MavMissionResult::MAV_MISSION_INVALID));
     }
 
     #[test]

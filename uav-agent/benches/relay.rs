@@ -56,11 +56,12 @@ async fn start_relay(upstream: String) -> String {
     let (_stop_tx, stop_rx) = watch::channel(false);
     let stats = StatsHandle::default();
     let cfg = UplinkConfig {
-        upstream,
         deadline_us: 60_000_000,
         flush: Duration::from_secs(1),
     };
-    tokio::spawn(uplink::run(cfg, rx, stop_rx.clone(), stats.clone()));
+    // The next hop never changes here; a dropped sender means "keep it".
+    let (_, up_rx) = watch::channel(upstream);
+    tokio::spawn(uplink::run(cfg, up_rx, rx, stop_rx.clone(), stats.clone()));
     tokio::spawn(relay::accept(
         listener,
         tx,

@@ -6,7 +6,15 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml};
-use a2uav_common::fleet::{Fleet, NextHop, Role, UavEntry};
+use std::collections::BTreeMap;
+
+use a2uav_common::fleet::{DEFAULT_HOME, Fleet, MavlinkSection, NextHop, Role, UavEntry};
+use a2uav_common::mavlink_link::{Endpoint, SigningKey};
+use a2uav_common::mission::Mission;
+use a2uav_common::mission_items::Home;
+
+use crate::control::ControlConfig;
+use crate::flight::EnergyModel;
 use a2uav_common::uav_to_edge::Limits;
 use clap::Args;
 use serde::Deserialize;
@@ -58,6 +66,22 @@ pub struct AgentSettings {
     /// Test-pattern frame size `[width, height]` (default 640x480).
     #[arg(skip)]
     pub pattern_size: Option<[u32; 2]>,
+    /// MAVLink control endpoint (`udpout:EDGE:14550`, `udpin:0.0.0.0:14550`,
+    /// `serial:/dev/ttyAMA0:57600`). Default: `udpout:` to the fleet file's
+    /// `[mavlink] edge`; without either, the fleet file's routing is static.
+    #[arg(long)]
+    pub mavlink: Option<String>,
+    /// Autopilot endpoint to forward waypoints to (e.g. `udpout:127.0.0.1:14540`);
+    /// without it the built-in kinematic model flies.
+    #[arg(long)]
+    pub autopilot: Option<String>,
+    /// Kinematic model speed in m/s (default 5, the paper's maximum).
+    #[arg(long)]
+    pub speed: Option<f64>,
+    /// Mission TOML/JSON the edge plans: gives this UAV's energy model and
+    /// each target's scenario (which images a replayed target shows).
+    #[arg(long)]
+    pub mission: Option<PathBuf>,
 }
 
 impl Validate for AgentSettings {
@@ -82,6 +106,20 @@ impl Validate for AgentSettings {
                 "expected at least 1024 bytes",
             ));
         }
+        if let Some(v) = self.speed {
+            if !(v > 0.0 && v <= 100.0) {
+                return Err(FieldError::new(
+                    "speed",
+                    format!("expected 0 < speed <= 100 m/s, got {v}"),
+                ));
+            }
+        }
+        for (field, ep) in [("mavlink", &self.mavlink), ("autopilot", &self.autopilot)] {
+            if let Some(e) = ep {
+                e.parse::<Endpoint>()
+                    .map_err(|m| FieldError::new(field, m))?;
+            }
+        }
         if let Some([w, h]) = self.pattern_size {
             if w == 0 || h == 0 || w > 8192 || h > 8192 {
                 return Err(FieldError::new(
@@ -104,6 +142,7 @@ impl AgentSettings {
             &mut s.scenarios,
             &mut s.dataset,
             &mut s.labels,
+            &mut s.mission,
         ]
         .into_iter()
         .flatten()
@@ -132,6 +171,10 @@ impl AgentSettings {
             upstream: self.upstream.or(file.upstream),
             listen: self.listen.or(file.listen),
             pattern_size: self.pattern_size.or(file.pattern_size),
+            mavlink: self.mavlink.or(file.mavlink),
+            autopilot: self.autopilot.or(file.autopilot),
+            speed: self.speed.or(file.speed),
+            mission: self.mission.or(file.mission),
         }
     }
 }
@@ -165,6 +208,10 @@ pub struct AgentConfig {
     pub limits: Limits,
     pub flush: Duration,
     pub deadline_us: u64,
+    /// The MAVLink control plane, when the agent takes plans over MAVLink.
+    pub control: Option<ControlConfig>,
+    /// Target id → scenario, for replaying the right images.
+    pub target_scenarios: BTreeMap<u32, String>,
 }
 
 /// A configuration that cannot run.
@@ -208,8 +255,17 @@ impl AgentConfig {
                 .map(|u| u.data_addr.clone())
                 .unwrap_or_default(),
         };
+        let mission: Option<Mission> = match &s.mission {
+            Some(p) => Some(load_mission(p)?),
+            None => None,
+        };
+        let target_scenarios = mission
+            .iter()
+            .flat_map(|m| m.targets.iter().map(|t| (t.id, t.scenario.clone())))
+            .collect();
+        let control = control_config(&s, &fleet, &fleet_path, id, mission.as_ref())?;
         let source = match &s.dataset {
-            Some(folder) if entry.role == Role::Watch => SourceSpec::Dataset {
+            Some(folder) if entry.role == Role::Watch || control.is_some() => SourceSpec::Dataset {
                 folder: folder.clone(),
                 scenarios: s.scenarios.clone(),
                 labels: s.labels.clone().unwrap_or_else(|| {
@@ -238,10 +294,108 @@ impl AgentConfig {
             },
             flush: Duration::from_millis(s.flush_timeout_ms.unwrap_or(3000)),
             deadline_us: fleet.deadline_ms * 1000,
+            control,
+            target_scenarios,
             entry,
             fleet,
         })
     }
+}
+
+fn load_mission(p: &Path) -> Result<Mission, AgentConfigError> {
+    if p.extension().is_some_and(|e| e == "json") {
+        let text = std::fs::read_to_string(p)
+            .map_err(|e| AgentConfigError::Missing(format!("{}: cannot read: {e}", p.display())))?;
+        let m: Mission = serde_json::from_str(&text)
+            .map_err(|e| AgentConfigError::Missing(format!("{}: {e}", p.display())))?;
+        m.validate().map_err(|e| {
+            AgentConfigError::Missing(format!(
+                "{}: field `{}`: {}",
+                p.display(),
+                e.field,
+                e.message
+            ))
+        })?;
+        Ok(m)
+    } else {
+        Ok(load_toml(p)?)
+    }
+}
+
+/// Reads the fleet's signing key file (relative to the fleet file).
+pub fn signing_key(
+    m: &MavlinkSection,
+    fleet_path: &Path,
+) -> Result<Option<SigningKey>, AgentConfigError> {
+    let Some(f) = &m.signing_key_file else {
+        return Ok(None);
+    };
+    let path = if f.is_relative() {
+        fleet_path.parent().unwrap_or(Path::new(".")).join(f)
+    } else {
+        f.clone()
+    };
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        AgentConfigError::Missing(format!(
+            "{}: `mavlink.signing_key_file` {}: {e}",
+            fleet_path.display(),
+            path.display()
+        ))
+    })?;
+    SigningKey::parse(&text)
+        .map(Some)
+        .map_err(|e| AgentConfigError::Missing(format!("{}: {e}", path.display())))
+}
+
+fn control_config(
+    s: &AgentSettings,
+    fleet: &Fleet,
+    fleet_path: &Path,
+    id: u32,
+    mission: Option<&Mission>,
+) -> Result<Option<ControlConfig>, AgentConfigError> {
+    let endpoint = match (&s.mavlink, &fleet.mavlink) {
+        (Some(e), _) => e.clone(),
+        (None, Some(m)) => format!("udpout:{}", m.edge),
+        (None, None) => return Ok(None),
+    };
+    let endpoint: Endpoint = endpoint
+        .parse()
+        .map_err(|e| AgentConfigError::Missing(format!("`--mavlink`: {e}")))?;
+    let autopilot = s
+        .autopilot
+        .as_deref()
+        .map(str::parse::<Endpoint>)
+        .transpose()
+        .map_err(|e| AgentConfigError::Missing(format!("`--autopilot`: {e}")))?;
+    let system_id = u8::try_from(id).ok().filter(|&i| i > 0).ok_or_else(|| {
+        AgentConfigError::Missing(format!("UAV id {id} is not a MAVLink system id (1..=255)"))
+    })?;
+    let section = fleet.mavlink.clone();
+    let [lat, lon] = section.as_ref().map_or(DEFAULT_HOME, |m| m.home);
+    let key = match &section {
+        Some(m) => signing_key(m, fleet_path)?,
+        None => None,
+    };
+    let energy = mission
+        .and_then(|m| m.uavs.iter().find(|u| u.id == id))
+        .map_or_else(EnergyModel::default, |u| EnergyModel {
+            capacity_j: u.energy_j,
+            beta_j_per_m: u.beta_j_per_m,
+            alpha_j_per_s: u.alpha_j_per_s,
+        });
+    Ok(Some(ControlConfig {
+        endpoint,
+        system_id,
+        home: Home {
+            lat_deg: lat,
+            lon_deg: lon,
+        },
+        key,
+        autopilot,
+        speed: s.speed.unwrap_or(5.0),
+        energy,
+    }))
 }
 
 #[cfg(test)]

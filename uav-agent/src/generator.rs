@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
 use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
-use tokio::sync::mpsc;
-use tracing::warn;
+use tokio::sync::{mpsc, watch};
+use tracing::{info, warn};
 
 use crate::encoder::JpegEncoder;
 use crate::source::FrameSource;
@@ -24,19 +24,29 @@ use crate::uplink::QueuedTask;
 #[derive(Debug, Clone)]
 pub struct GeneratorConfig {
     pub uav_id: u32,
-    pub target_id: u32,
-    pub scenario: String,
-    pub level: CompressionLevel,
     pub fps: f64,
     /// Stop after this many tasks (`None` = until shutdown).
     pub tasks: Option<u64>,
 }
 
+/// What to watch now; the control plane changes it when a plan arrives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Watching {
+    pub target_id: u32,
+    pub scenario: String,
+    pub level: CompressionLevel,
+}
+
+/// Opens the frame source for a scenario.
+pub type OpenSource<'a> = dyn FnMut(&str) -> Option<Box<dyn FrameSource>> + 'a;
+
 /// Generates tasks until `stop` is set, the task budget is spent or the
-/// queue closes. Returns how many tasks were created.
+/// queue closes; pauses while `watching` is `None` and reopens the source
+/// when the scenario changes. Returns how many tasks were created.
 pub fn run(
     cfg: &GeneratorConfig,
-    source: &mut dyn FrameSource,
+    watching: &watch::Receiver<Option<Watching>>,
+    open: &mut OpenSource<'_>,
     tx: &mpsc::Sender<QueuedTask>,
     stop: &Arc<AtomicBool>,
     stats: &StatsHandle,
@@ -51,13 +61,34 @@ pub fn run(
     let period = Duration::from_secs_f64(1.0 / cfg.fps);
     let mut next = Instant::now();
     let mut created = 0u64;
+    let mut current: Option<(String, Box<dyn FrameSource>)> = None;
     while !stop.load(Ordering::Relaxed) && cfg.tasks.is_none_or(|n| created < n) {
+        let Some(w) = watching.borrow().clone() else {
+            std::thread::sleep(Duration::from_millis(20));
+            next = Instant::now();
+            continue;
+        };
+        if current.as_ref().is_none_or(|(s, _)| *s != w.scenario) {
+            match open(&w.scenario) {
+                Some(src) => {
+                    info!(source = %src.describe(), scenario = %w.scenario, level = %w.level, target = w.target_id, "watching");
+                    current = Some((w.scenario.clone(), src));
+                }
+                None => {
+                    std::thread::sleep(Duration::from_millis(200));
+                    continue;
+                }
+            }
+        }
+        let Some((_, source)) = current.as_mut() else {
+            continue;
+        };
         let frame = source.next_frame();
         let created_us = now_us();
         let task_id = created;
         created += 1;
         stats.update(|s| s.generated += 1);
-        let payload = match encoder.encode(frame.image, cfg.level) {
+        let payload = match encoder.encode(frame.image, w.level) {
             Ok(p) => p,
             Err(e) => {
                 warn!(error = %e, task_id, "encode failed");
@@ -69,10 +100,10 @@ pub fn run(
             header: TaskHeader {
                 task_id,
                 origin_uav: cfg.uav_id,
-                target_id: cfg.target_id,
-                level: cfg.level,
+                target_id: w.target_id,
+                level: w.level,
                 created_us,
-                scenario: cfg.scenario.clone(),
+                scenario: w.scenario.clone(),
                 ground_truth: frame.ground_truth,
             },
             payload,

@@ -4,11 +4,15 @@
 //! compression level ([`encoder`], [`generator`]); every agent relays its
 //! children's tasks ([`relay`]) and sends everything to its next hop over
 //! one TCP connection with a bounded, deadline-aware queue ([`uplink`]).
-//! [`run`] wires them together; [`config`] merges TOML and flags;
+//! With a MAVLink endpoint, [`control`] receives each plan as a mission,
+//! flies ([`flight`] or an autopilot), streams telemetry and retargets the
+//! data plane. [`run`] wires them together; [`config`] merges TOML and flags;
 //! [`stats`] accounts for every task; events go to stdout through `a2uav_common::events`.
 
 pub mod config;
+pub mod control;
 pub mod encoder;
+pub mod flight;
 pub mod generator;
 pub mod relay;
 pub mod run;

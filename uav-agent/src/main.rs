@@ -51,7 +51,13 @@ fn main() -> ExitCode {
             .context("starting the async runtime")?;
         if matches!(cli.command, Some(Command::Validate)) {
             if cfg.entry.role == a2uav_common::fleet::Role::Watch {
-                a2uav_agent::run::open_source(&cfg)?;
+                a2uav_agent::run::open_source(
+                    &cfg,
+                    cfg.entry
+                        .scenario
+                        .as_deref()
+                        .unwrap_or(a2uav_common::scenario::ALL),
+                )?;
             }
             println!(
                 "configuration OK: UAV {} ({:?}) -> {}",

@@ -10,16 +10,18 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use a2uav_common::config::load_toml;
-use a2uav_common::fleet::Role;
+use a2uav_common::fleet::{NextHop, Role};
+use a2uav_common::formation::PlanRole;
 use a2uav_common::labels::LabelMap;
 use a2uav_common::scenario::{ALL, Scenarios};
 use serde_json::json;
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
-use tracing::{info, warn};
+use tracing::{error, info, warn};
 
 use crate::config::{AgentConfig, SourceSpec};
-use crate::generator::{self, GeneratorConfig};
+use crate::control::{self, Applied};
+use crate::generator::{self, GeneratorConfig, Watching};
 use crate::relay;
 use crate::source::{DatasetSource, FrameSource, TestPattern};
 use crate::stats::{AgentStats, StatsHandle};
@@ -37,9 +39,9 @@ pub enum RunError {
     Source(String),
 }
 
-/// Builds the frame source for a watcher.
-pub fn open_source(cfg: &AgentConfig) -> Result<Box<dyn FrameSource>, RunError> {
-    let scenario = cfg.entry.scenario.clone().unwrap_or_else(|| ALL.into());
+/// Builds the frame source a watcher replays for `scenario`.
+pub fn open_source(cfg: &AgentConfig, scenario: &str) -> Result<Box<dyn FrameSource>, RunError> {
+    let scenario = scenario.to_string();
     match &cfg.source {
         SourceSpec::TestPattern { width, height } => {
             Ok(Box::new(TestPattern::new(*width, *height)))
@@ -77,6 +79,63 @@ pub fn open_source(cfg: &AgentConfig) -> Result<Box<dyn FrameSource>, RunError> 
     }
 }
 
+/// The scenario a target shows: the mission file's, else the fleet entry's, else `all`.
+fn scenario_of(cfg: &AgentConfig, target: Option<u32>) -> String {
+    target
+        .and_then(|t| cfg.target_scenarios.get(&t).cloned())
+        .or_else(|| cfg.entry.scenario.clone())
+        .unwrap_or_else(|| ALL.into())
+}
+
+/// The data-plane address of a next hop, from the fleet roster.
+fn address_of(cfg: &AgentConfig, hop: NextHop) -> Option<String> {
+    match hop {
+        NextHop::Edge => Some(cfg.fleet.edge.data_addr.clone()),
+        NextHop::Uav(id) => cfg.fleet.uav(id).map(|u| u.data_addr.clone()),
+    }
+}
+
+/// Turns what the control plane applied into data-plane settings.
+async fn follow_plans(
+    cfg: Arc<AgentConfig>,
+    mut applied: watch::Receiver<Option<Applied>>,
+    upstream: watch::Sender<String>,
+    watching: watch::Sender<Option<Watching>>,
+) {
+    while applied.changed().await.is_ok() {
+        let a = applied.borrow_and_update().clone();
+        let Some(Applied {
+            assignment: a,
+            on_station,
+        }) = a
+        else {
+            watching.send_replace(None);
+            continue;
+        };
+        match address_of(&cfg, a.next_hop) {
+            Some(addr) => {
+                upstream.send_if_modified(|u| {
+                    let changed = *u != addr;
+                    u.clone_from(&addr);
+                    changed
+                });
+            }
+            None => {
+                warn!(next_hop = ?a.next_hop, "next hop is not in the fleet roster; keeping the current one")
+            }
+        }
+        let w = match (a.role, a.level) {
+            (PlanRole::Watch, Some(level)) if on_station => Some(Watching {
+                target_id: a.target.unwrap_or(0),
+                scenario: scenario_of(&cfg, a.target),
+                level,
+            }),
+            _ => None,
+        };
+        watching.send_replace(w);
+    }
+}
+
 /// Runs the agent until `shutdown` resolves; returns the final counters.
 pub async fn run(
     cfg: AgentConfig,
@@ -92,19 +151,32 @@ pub async fn run(
         addr: cfg.listen.clone(),
         source,
     })?;
-    let mut source = match cfg.entry.role {
-        Role::Watch => Some(open_source(&cfg)?),
-        Role::Relay => None,
-    };
+    let cfg = Arc::new(cfg);
+    // Static plan from the fleet file, unless plans come over MAVLink.
+    let static_watch = (cfg.control.is_none() && cfg.entry.role == Role::Watch).then(|| Watching {
+        target_id: cfg.entry.target.unwrap_or(0),
+        scenario: scenario_of(&cfg, cfg.entry.target),
+        level: cfg
+            .entry
+            .level
+            .unwrap_or(a2uav_common::CompressionLevel::BEST),
+    });
+    let generates = static_watch.is_some() || cfg.control.is_some();
+    if static_watch.is_some() {
+        // Fail fast on a bad dataset before announcing readiness.
+        open_source(&cfg, &scenario_of(&cfg, cfg.entry.target))?;
+    }
+    let (watch_tx, watch_rx) = watch::channel(static_watch);
+    let (up_tx, up_rx) = watch::channel(cfg.upstream.clone());
     let stats = StatsHandle::default();
     let (tx, rx) = mpsc::channel(cfg.queue);
     let (stop_tx, stop_rx) = watch::channel(false);
     let uplink = tokio::spawn(uplink::run(
         UplinkConfig {
-            upstream: cfg.upstream.clone(),
             deadline_us: cfg.deadline_us,
             flush: cfg.flush,
         },
+        up_rx,
         rx,
         stop_rx.clone(),
         stats.clone(),
@@ -113,42 +185,50 @@ pub async fn run(
         listener,
         tx.clone(),
         cfg.limits,
-        stop_rx,
+        stop_rx.clone(),
         stats.clone(),
     ));
+    let control = cfg.control.clone().map(|cc| {
+        let (applied_tx, applied_rx) = watch::channel(None);
+        tokio::spawn(follow_plans(cfg.clone(), applied_rx, up_tx, watch_tx));
+        let stop = stop_rx.clone();
+        tokio::spawn(async move {
+            if let Err(e) = control::run(cc, applied_tx, stop).await {
+                error!(error = %e, "MAVLink control plane failed");
+            }
+        })
+    });
 
     let stop_gen = Arc::new(AtomicBool::new(false));
-    let generator = match (cfg.entry.role, source.take()) {
-        (Role::Watch, Some(mut src)) => {
-            let gcfg = GeneratorConfig {
-                uav_id: cfg.entry.id,
-                target_id: cfg.entry.target.unwrap_or(0),
-                scenario: cfg.entry.scenario.clone().unwrap_or_else(|| ALL.into()),
-                level: cfg
-                    .entry
-                    .level
-                    .unwrap_or(a2uav_common::CompressionLevel::BEST),
-                fps: cfg.fps,
-                tasks: cfg.tasks,
+    let generator = generates.then(|| {
+        let gcfg = GeneratorConfig {
+            uav_id: cfg.entry.id,
+            fps: cfg.fps,
+            tasks: cfg.tasks,
+        };
+        let (tx, stop, st, cfg) = (tx.clone(), stop_gen.clone(), stats.clone(), cfg.clone());
+        tokio::task::spawn_blocking(move || {
+            let mut open = |scenario: &str| match open_source(&cfg, scenario) {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    warn!(error = %e, scenario, "cannot open the frame source");
+                    None
+                }
             };
-            info!(source = %src.describe(), level = %gcfg.level, target = gcfg.target_id, "watching");
-            let (tx, stop, st) = (tx.clone(), stop_gen.clone(), stats.clone());
-            Some(tokio::task::spawn_blocking(move || {
-                let n = generator::run(&gcfg, src.as_mut(), &tx, &stop, &st);
-                emit(
-                    "generation_done",
-                    json!({ "uav": gcfg.uav_id, "generated": n }),
-                );
-                n
-            }))
-        }
-        _ => None,
-    };
+            let n = generator::run(&gcfg, &watch_rx, &mut open, &tx, &stop, &st);
+            emit(
+                "generation_done",
+                json!({ "uav": gcfg.uav_id, "generated": n }),
+            );
+            n
+        })
+    });
     drop(tx);
 
     emit(
         "listening",
-        json!({ "uav": cfg.entry.id, "data_addr": local.to_string(), "upstream": cfg.upstream }),
+        json!({ "uav": cfg.entry.id, "data_addr": local.to_string(), "upstream": cfg.upstream,
+                "mavlink": cfg.control.as_ref().map(|c| c.endpoint.to_string()) }),
     );
     info!(uav = cfg.entry.id, listen = %local, upstream = %cfg.upstream, role = ?cfg.entry.role, "agent ready");
     a2uav_common::daemon::notify_ready();
@@ -159,6 +239,9 @@ pub async fn run(
     let _ = stop_tx.send(true);
     if let Some(g) = generator {
         let _ = g.await;
+    }
+    if let Some(c) = control {
+        let _ = c.await;
     }
     let mut readers = relay.await.unwrap_or_default();
     // Children may still be draining their sockets; the uplink bounds the

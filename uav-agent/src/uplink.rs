@@ -60,23 +60,25 @@ impl Default for Backoff {
 
 #[derive(Debug, Clone)]
 pub struct UplinkConfig {
-    /// `host:port` of the next hop's task listener.
-    pub upstream: String,
     pub deadline_us: u64,
     /// How long to keep sending after shutdown begins.
     pub flush: Duration,
 }
 
-/// Sends queued frames upstream until the queue closes (every producer
-/// gone) or, once `stop` is raised, the flush time runs out. Whatever is
-/// still queued then is counted as dropped for shutdown.
+/// Sends queued frames to `upstream` (`host:port` of the next hop's task
+/// listener; a new value, from a new plan, moves the link to the new
+/// parent) until the queue closes (every producer gone) or, once `stop` is
+/// raised, the flush time runs out. Whatever is still queued then is
+/// counted as dropped for shutdown.
 pub async fn run(
     cfg: UplinkConfig,
+    mut upstream: watch::Receiver<String>,
     mut rx: mpsc::Receiver<QueuedTask>,
     mut stop: watch::Receiver<bool>,
     stats: StatsHandle,
 ) {
     let mut conn: Option<TcpStream> = None;
+    let mut target = upstream.borrow_and_update().clone();
     let mut backoff = Backoff::new();
     // Far future until shutdown starts.
     let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
@@ -91,22 +93,33 @@ pub async fn run(
             }
             () = sleep_until(hard_stop) => break 'tasks,
         };
+        if upstream.has_changed().unwrap_or(false) {
+            let next = upstream.borrow_and_update().clone();
+            if next != target {
+                info!(from = %target, to = %next, "next hop changed");
+                if let Some(mut s) = conn.take() {
+                    let _ = timeout(Duration::from_millis(200), s.shutdown()).await;
+                }
+                backoff.reset();
+                target = next;
+            }
+        }
         loop {
             if !on_time(task.created_us, now_us(), cfg.deadline_us) {
                 stats.drop_task(DropReason::Expired);
                 continue 'tasks;
             }
             if conn.is_none() {
-                match timeout(Duration::from_secs(2), TcpStream::connect(&cfg.upstream)).await {
+                match timeout(Duration::from_secs(2), TcpStream::connect(&target)).await {
                     Ok(Ok(s)) => {
                         let _ = s.set_nodelay(true);
-                        info!(upstream = %cfg.upstream, "connected to next hop");
+                        info!(upstream = %target, "connected to next hop");
                         backoff.reset();
                         conn = Some(s);
                     }
                     Ok(Err(e)) => {
                         let d = backoff.next_delay();
-                        debug!(upstream = %cfg.upstream, error = %e, retry_in = ?d, "next hop unreachable");
+                        debug!(upstream = %target, error = %e, retry_in = ?d, "next hop unreachable");
                         if Instant::now() + d >= hard_stop {
                             stats.drop_task(DropReason::Shutdown);
                             break 'tasks;
@@ -115,7 +128,7 @@ pub async fn run(
                         continue;
                     }
                     Err(_) => {
-                        debug!(upstream = %cfg.upstream, "connect timed out");
+                        debug!(upstream = %target, "connect timed out");
                         continue;
                     }
                 }
@@ -136,7 +149,7 @@ pub async fn run(
                     continue 'tasks;
                 }
                 Some(Err(e)) => {
-                    warn!(upstream = %cfg.upstream, error = %e, "lost the next hop; reconnecting");
+                    warn!(upstream = %target, error = %e, "lost the next hop; reconnecting");
                     stats.update(|s| s.reconnects += 1);
                     conn = None;
                 }

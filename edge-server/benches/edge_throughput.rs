@@ -88,6 +88,7 @@ fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
             limits: Limits::default(),
             report: None,
             drain: Duration::from_secs(5),
+            clocks: Default::default(),
         };
         let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
         let (_req_tx, req_rx) = tokio::sync::mpsc::channel(1);

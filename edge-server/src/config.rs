@@ -131,6 +131,8 @@ pub struct ServeConfig {
     pub limits: Limits,
     pub report: Option<PathBuf>,
     pub drain: Duration,
+    /// UAV clock offsets from TIMESYNC (empty without a control plane).
+    pub clocks: crate::control::ClockOffsets,
 }
 
 impl ServeConfig {
@@ -161,6 +163,7 @@ impl ServeConfig {
             },
             report: s.report,
             drain: Duration::from_millis(s.drain_timeout_ms.unwrap_or(2000)),
+            clocks: crate::control::ClockOffsets::default(),
         })
     }
 }

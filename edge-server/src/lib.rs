@@ -8,11 +8,15 @@
 //! - [`classifier`]: ONNX Runtime session (`ort`, loaded dynamically).
 //! - [`preprocess`]: JPEG → normalised CHW tensor.
 //! - [`model`]: the model TOML shared by the inference worker and A²-TA.
+//! - [`control`]: the MAVLink control plane (fleet tracking, TIMESYNC, parallel mission upload).
+//! - [`orchestrate`]: `serve --mission`: plan, push over MAVLink, serve.
 //! - [`config`]: `edge.toml` + flags.
 pub mod analyzer;
 pub mod classifier;
 pub mod config;
+pub mod control;
 pub mod model;
+pub mod orchestrate;
 pub mod planner;
 pub mod plots;
 pub mod preprocess;

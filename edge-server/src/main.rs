@@ -29,6 +29,8 @@ enum Command {
         config: Option<PathBuf>,
         #[command(flatten)]
         settings: ServeSettings,
+        #[command(flatten)]
+        mission: MissionArgs,
     },
     /// A²-TA: profile accuracy and JPEG size per scenario and compression level.
     Analyze(AnalyzeArgs),
@@ -46,6 +48,29 @@ enum Command {
         #[command(flatten)]
         settings: ServeSettings,
     },
+}
+
+#[derive(clap::Args, Debug)]
+struct MissionArgs {
+    /// Plan this mission (TOML/JSON) and push each UAV its assignment over
+    /// MAVLink before serving; needs the fleet file's `[mavlink]` section or --mavlink.
+    #[arg(long)]
+    mission: Option<PathBuf>,
+    /// Q table for planning; if the file does not exist it is analysed from --dataset first.
+    #[arg(long, env = "A2UAV_QTABLE", requires = "mission")]
+    qtable: Option<PathBuf>,
+    /// Dataset to analyse a missing Q table from.
+    #[arg(long, requires = "mission")]
+    dataset: Option<PathBuf>,
+    /// Planner for --mission.
+    #[arg(long, value_enum, default_value = "greedy")]
+    planner: a2uav_edge::planner::PlannerKind,
+    /// MAVLink endpoint (default: `udpin:` on the fleet file's `[mavlink] edge`).
+    #[arg(long)]
+    mavlink: Option<String>,
+    /// Seconds to wait for the mission's UAVs to heartbeat before planning.
+    #[arg(long, default_value_t = 30.0)]
+    wait_fleet_s: f64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -507,12 +532,118 @@ fn default_model() -> PathBuf {
     }
 }
 
-fn serve_config(config: Option<&PathBuf>, settings: ServeSettings) -> anyhow::Result<ServeConfig> {
+fn merged_settings(
+    config: Option<&PathBuf>,
+    settings: ServeSettings,
+) -> anyhow::Result<ServeSettings> {
     let file = match config {
         Some(p) => ServeSettings::load(p)?,
         None => ServeSettings::default(),
     };
-    ServeConfig::resolve(settings.or(file), default_model())
+    Ok(settings.or(file))
+}
+
+fn serve_config(config: Option<&PathBuf>, settings: ServeSettings) -> anyhow::Result<ServeConfig> {
+    ServeConfig::resolve(merged_settings(config, settings)?, default_model())
+}
+
+/// Loads the Q table, analysing it first from `dataset` when the file is missing.
+fn load_or_analyze(
+    q: &PathBuf,
+    dataset: Option<&PathBuf>,
+) -> anyhow::Result<a2uav_common::qtable::QTable> {
+    if !q.exists() {
+        let Some(ds) = dataset else {
+            anyhow::bail!(
+                "--qtable {}: no such file; run `a2uav-edge analyze` or pass --dataset to analyse it now",
+                q.display()
+            );
+        };
+        tracing::info!(qtable = %q.display(), "no Q table yet; running A²-TA first");
+        analyze(AnalyzeArgs {
+            dataset: ds.clone(),
+            scenarios: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios.toml"),
+            model: None,
+            levels: "1..100".into(),
+            only: Vec::new(),
+            out: q.clone(),
+            csv: None,
+            plots: None,
+            threads: None,
+            batch: 16,
+            every: 1,
+            cache: None,
+            no_cache: false,
+        })?;
+    }
+    read_table(q)
+}
+
+fn mission_serve(
+    m: MissionArgs,
+    mission: &PathBuf,
+    settings: &ServeSettings,
+) -> anyhow::Result<a2uav_edge::orchestrate::MissionServe> {
+    use a2uav_common::mavlink_link::{Endpoint, SigningKey};
+    let fleet_path = settings.fleet.as_ref().ok_or_else(|| {
+        anyhow::anyhow!("--mission needs the fleet file (--fleet or `fleet` in edge.toml)")
+    })?;
+    let fleet: a2uav_common::fleet::Fleet = a2uav_common::config::load_toml(fleet_path)?;
+    let section = fleet.mavlink.clone();
+    let endpoint: Endpoint = match (&m.mavlink, &section) {
+        (Some(e), _) => e.parse().map_err(|e| anyhow::anyhow!("--mavlink: {e}"))?,
+        (None, Some(s)) => format!("udpin:{}", s.edge)
+            .parse()
+            .map_err(|e| anyhow::anyhow!("{}: `mavlink.edge`: {e}", fleet_path.display()))?,
+        (None, None) => anyhow::bail!(
+            "{}: no [mavlink] section; add one (edge = \"IP:PORT\") or pass --mavlink udpin:IP:PORT",
+            fleet_path.display()
+        ),
+    };
+    let key = match section.as_ref().and_then(|s| s.signing_key_file.clone()) {
+        Some(f) => {
+            let path = if f.is_relative() {
+                fleet_path
+                    .parent()
+                    .unwrap_or(std::path::Path::new("."))
+                    .join(f)
+            } else {
+                f
+            };
+            let text = std::fs::read_to_string(&path).with_context(|| {
+                format!(
+                    "{}: `mavlink.signing_key_file` {}",
+                    fleet_path.display(),
+                    path.display()
+                )
+            })?;
+            Some(SigningKey::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
+        }
+        None => None,
+    };
+    let [lat, lon] = section
+        .as_ref()
+        .map_or(a2uav_common::fleet::DEFAULT_HOME, |s| s.home);
+    let qpath = m
+        .qtable
+        .clone()
+        .ok_or_else(|| anyhow::anyhow!("--mission needs --qtable FILE"))?;
+    anyhow::ensure!(m.wait_fleet_s > 0.0, "--wait-fleet-s: expected seconds > 0");
+    Ok(a2uav_edge::orchestrate::MissionServe {
+        mission: load_mission(mission)?,
+        q: load_or_analyze(&qpath, m.dataset.as_ref())?,
+        endpoint,
+        home: a2uav_common::mission_items::Home {
+            lat_deg: lat,
+            lon_deg: lon,
+        },
+        altitude_m: section.as_ref().map_or(20.0, |s| s.altitude_m),
+        key,
+        planner: m.planner,
+        milp: a2uav_edge::planner::milp::MilpOptions::default(),
+        wait_for_fleet: std::time::Duration::from_secs_f64(m.wait_fleet_s),
+        fleet,
+    })
 }
 
 async fn report_on_sigusr1() -> tokio::sync::mpsc::Receiver<()> {
@@ -534,8 +665,17 @@ fn main() -> ExitCode {
     daemon::init_tracing("info,ort=warn", cli.log_json);
     let result = (|| -> anyhow::Result<()> {
         match cli.command {
-            Command::Serve { config, settings } => {
-                let cfg = serve_config(config.as_ref(), settings)?;
+            Command::Serve {
+                config,
+                settings,
+                mission,
+            } => {
+                let settings = merged_settings(config.as_ref(), settings)?;
+                let cfg = ServeConfig::resolve(settings.clone(), default_model())?;
+                let plan = match mission.mission.clone() {
+                    Some(p) => Some(mission_serve(mission, &p, &settings)?),
+                    None => None,
+                };
                 let rt = tokio::runtime::Builder::new_multi_thread()
                     .worker_threads(2)
                     .enable_all()
@@ -543,7 +683,16 @@ fn main() -> ExitCode {
                     .context("starting the async runtime")?;
                 let report = rt.block_on(async {
                     let reports = report_on_sigusr1().await;
-                    a2uav_edge::serve::run(cfg, daemon::shutdown_signal(), reports).await
+                    match plan {
+                        Some(p) => {
+                            a2uav_edge::orchestrate::run(p, cfg, daemon::shutdown_signal(), reports)
+                                .await
+                                .map_err(anyhow::Error::from)
+                        }
+                        None => a2uav_edge::serve::run(cfg, daemon::shutdown_signal(), reports)
+                            .await
+                            .map_err(anyhow::Error::from),
+                    }
                 })?;
                 eprint!("{}", report.table());
                 a2uav_common::events::emit("report", serde_json::to_value(&report)?);

@@ -24,6 +24,7 @@ use tracing::{debug, info, warn};
 
 use crate::classifier::{Classifier, ClassifierError};
 use crate::config::ServeConfig;
+use crate::control::ClockOffsets;
 use crate::report::{Accounting, Outcome, Report};
 
 /// A task waiting for inference.
@@ -116,7 +117,7 @@ pub async fn run(
             r = listener.accept() => match r {
                 Ok((stream, peer)) => {
                     let _ = stream.set_nodelay(true);
-                    conns.spawn(connection(stream, peer, cfg.limits, job_tx.clone(), accounting.clone(), stop_rx.clone()));
+                    conns.spawn(connection(stream, peer, cfg.limits, cfg.clocks.clone(), job_tx.clone(), accounting.clone(), stop_rx.clone()));
                 }
                 Err(e) => warn!(error = %e, "accept failed"),
             },
@@ -164,6 +165,7 @@ async fn connection(
     stream: TcpStream,
     peer: SocketAddr,
     limits: Limits,
+    clocks: ClockOffsets,
     jobs: mpsc::Sender<Job>,
     accounting: SharedAccounting,
     mut stop: watch::Receiver<bool>,
@@ -179,8 +181,11 @@ async fn connection(
             Ok(Some(frame)) => {
                 let arrival_us = now_us();
                 match decode(&frame, &limits) {
-                    Ok(task) => {
+                    Ok(mut task) => {
                         debug!(%peer, origin = task.header.origin_uav, id = task.header.task_id, "task");
+                        // Creation was stamped on the UAV's clock.
+                        task.header.created_us =
+                            clocks.to_edge_us(task.header.origin_uav, task.header.created_us);
                         let job = Job {
                             header: task.header,
                             payload: task.payload,

@@ -1,0 +1,250 @@
+//! `a2uav-edge serve --mission FILE`: the whole loop of the paper's system.
+//!
+//! 1. Start the task listener and the inference workers (tasks may arrive
+//!    as soon as a UAV is on station).
+//! 2. Open the MAVLink endpoint and wait for the mission's UAVs to
+//!    heartbeat (up to a timeout; a UAV that stays silent is left out of the
+//!    plan and named in the log).
+//! 3. Plan with the chosen planner (Greedy-A²-TPP by default) on the Q
+//!    table, over the UAVs that answered, and validate the formation.
+//! 4. Push every UAV its assignment as a mission, all in parallel, and wait
+//!    for the ACKs.
+//! 5. Serve until SIGTERM; the report comes out as in plain `serve`.
+//!
+//! Plans are in the mission's metres; MAVLink positions are metres from σ
+//! around the fleet's `[mavlink] home`, so each position is shifted by σ
+//! before encoding.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use a2uav_common::events::emit;
+use a2uav_common::fleet::{Fleet, NextHop};
+use a2uav_common::formation::{Formation, PlanRole};
+use a2uav_common::mavlink_link::{Endpoint, Link, SigningKey};
+use a2uav_common::mission::Mission;
+use a2uav_common::mission_items::{Assignment, Home, encode};
+use a2uav_common::qtable::QTable;
+use serde_json::json;
+use tokio::sync::{mpsc, oneshot, watch};
+use tracing::{info, warn};
+
+use crate::config::ServeConfig;
+use crate::control::{self, AGENT_COMPONENT, ClockOffsets, Control, EDGE, FleetState, Push};
+use crate::planner::{PlannerKind, milp::MilpOptions, plan_with};
+use crate::report::Report;
+use crate::serve::{self, ReportRequests, ServeError};
+
+/// Everything `serve --mission` needs besides the serve configuration.
+#[derive(Debug, Clone)]
+pub struct MissionServe {
+    pub mission: Mission,
+    pub q: QTable,
+    pub fleet: Fleet,
+    pub endpoint: Endpoint,
+    pub home: Home,
+    pub altitude_m: f32,
+    pub key: Option<SigningKey>,
+    pub planner: PlannerKind,
+    pub milp: MilpOptions,
+    /// How long to wait for the mission's UAVs to heartbeat.
+    pub wait_for_fleet: Duration,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum OrchestrateError {
+    #[error(transparent)]
+    Serve(#[from] ServeError),
+    #[error("MAVLink endpoint {endpoint}: {source}")]
+    Link {
+        endpoint: String,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Plan(String),
+}
+
+/// The assignment items for every UAV of `f`, addressed to its system id.
+pub fn missions(
+    f: &Formation,
+    home: Home,
+    altitude_m: f32,
+) -> Result<Vec<(u8, Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>)>, String> {
+    f.uavs
+        .iter()
+        .map(|u| {
+            let sys = u8::try_from(u.id)
+                .ok()
+                .filter(|&s| s > 0)
+                .ok_or_else(|| format!("UAV {} is not a MAVLink system id (1..=255)", u.id))?;
+            let a = Assignment {
+                position: control::relative_to(f.edge, u.pos()),
+                altitude_m,
+                role: u.role,
+                target: u.target,
+                level: u.level,
+                next_hop: u.next_hop.unwrap_or(NextHop::Edge),
+            };
+            Ok((sys, encode(&a, home, (sys, AGENT_COMPONENT))))
+        })
+        .collect()
+}
+
+async fn wait_for_fleet(fleet: &FleetState, want: &[u8], limit: Duration) -> Vec<u8> {
+    let start = Instant::now();
+    loop {
+        let alive = control::alive(fleet);
+        if want.iter().all(|w| alive.contains(w)) || start.elapsed() >= limit {
+            return want.iter().copied().filter(|w| alive.contains(w)).collect();
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Plans, pushes and serves until `shutdown`.
+pub async fn run(
+    m: MissionServe,
+    mut cfg: ServeConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    reports: ReportRequests,
+) -> Result<Report, OrchestrateError> {
+    let clocks = ClockOffsets::default();
+    cfg.clocks = clocks.clone();
+    let link = Link::open(&m.endpoint, EDGE, m.key.as_ref())
+        .await
+        .map_err(|source| OrchestrateError::Link {
+            endpoint: m.endpoint.to_string(),
+            source,
+        })?;
+    info!(endpoint = %m.endpoint, signed = m.key.is_some(), "MAVLink endpoint up");
+    let fleet_state = FleetState::default();
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (push_tx, push_rx) = mpsc::channel(1);
+    let ctl = tokio::spawn(
+        Control {
+            link: Arc::new(link),
+            fleet: fleet_state.clone(),
+            clocks,
+            home: m.home,
+        }
+        .run(push_rx, stop_rx),
+    );
+
+    // The data plane first: UAVs stream as soon as they are on station.
+    let (serve_stop_tx, mut serve_stop_rx) = watch::channel(false);
+    let serving = tokio::spawn(serve::run(
+        cfg,
+        async move {
+            let _ = serve_stop_rx.changed().await;
+        },
+        reports,
+    ));
+    tokio::pin!(shutdown);
+
+    let plan_and_push = async {
+        let want: Vec<u8> = m
+            .mission
+            .uavs
+            .iter()
+            .filter_map(|u| u8::try_from(u.id).ok())
+            .collect();
+        info!(
+            uavs = want.len(),
+            timeout_s = m.wait_for_fleet.as_secs_f64(),
+            "waiting for the fleet's heartbeats"
+        );
+        let alive = wait_for_fleet(&fleet_state, &want, m.wait_for_fleet).await;
+        let missing: Vec<u8> = want
+            .iter()
+            .copied()
+            .filter(|w| !alive.contains(w))
+            .collect();
+        if alive.is_empty() {
+            return Err(OrchestrateError::Plan(format!(
+                "no UAV of the mission sent a heartbeat within {:?}",
+                m.wait_for_fleet
+            )));
+        }
+        if !missing.is_empty() {
+            warn!(?missing, "planning without UAVs that stayed silent");
+        }
+        let mut mission = m.mission.clone();
+        mission
+            .uavs
+            .retain(|u| u8::try_from(u.id).is_ok_and(|i| alive.contains(&i)));
+        let started = Instant::now();
+        let f = plan_with(m.planner, &mission, &m.q, &m.milp)
+            .map_err(|e| OrchestrateError::Plan(format!("{}: {e}", m.planner.name())))?;
+        f.validate(&mission, &m.q).map_err(|e| {
+            OrchestrateError::Plan(format!("{}: invalid formation: {e}", m.planner.name()))
+        })?;
+        let roles: Vec<serde_json::Value> = f
+            .uavs
+            .iter()
+            .map(|u| json!({ "uav": u.id, "role": u.role, "target": u.target, "level": u.level.map(|l| l.get()), "next_hop": u.next_hop }))
+            .collect();
+        emit(
+            "plan",
+            json!({
+                "planner": f.planner,
+                "uavs": roles,
+                "expected_accomplished_per_s": f.expected_accomplished_per_s,
+                "active": f.uavs.iter().filter(|u| u.role != PlanRole::Idle).count(),
+                "plan_ms": started.elapsed().as_secs_f64() * 1e3,
+            }),
+        );
+        info!(planner = %f.planner, expected_per_s = f.expected_accomplished_per_s, "plan ready; pushing missions");
+        let missions = missions(&f, m.home, m.altitude_m).map_err(OrchestrateError::Plan)?;
+        let (done_tx, done_rx) = oneshot::channel();
+        push_tx
+            .send(Push {
+                missions,
+                done: done_tx,
+            })
+            .await
+            .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
+        let results = done_rx
+            .await
+            .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
+        let failed: Vec<u8> = results
+            .iter()
+            .filter(|r| r.1.is_err())
+            .map(|r| r.0)
+            .collect();
+        emit(
+            "plan_pushed",
+            json!({ "accepted": results.len() - failed.len(), "failed": failed }),
+        );
+        if failed.is_empty() {
+            info!(uavs = results.len(), "every UAV accepted its mission");
+        } else {
+            warn!(?failed, "some UAVs did not take their mission");
+        }
+        Ok(())
+    };
+
+    let work = async {
+        tokio::select! {
+            r = plan_and_push => r?,
+            () = &mut shutdown => return Ok(()),
+        }
+        (&mut shutdown).await;
+        Ok::<(), OrchestrateError>(())
+    };
+    let mut serving = serving;
+    let (outcome, report) = tokio::select! {
+        r = work => {
+            let _ = serve_stop_tx.send(true);
+            (r, (&mut serving).await)
+        }
+        // The listener stopped on its own: it could not start.
+        r = &mut serving => (Ok(()), r),
+    };
+    let report =
+        report.map_err(|e| OrchestrateError::Plan(format!("task listener panicked: {e}")))?;
+    let _ = stop_tx.send(true);
+    let _ = ctl.await;
+    emit("fleet", json!(control::snapshot(&fleet_state)));
+    outcome?;
+    Ok(report?)
+}

@@ -233,3 +233,20 @@ pub fn start_edge(dir: &TempDir, extra: &[&str]) -> (Daemon, String) {
     let addr = ev["data_addr"].as_str().unwrap().to_owned();
     (edge, addr)
 }
+
+/// A loopback port free right now (for configs that must name fixed ports).
+pub fn free_port(udp: bool) -> u16 {
+    if udp {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    } else {
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    }
+}

@@ -244,7 +244,7 @@ pub async fn run(
         report.map_err(|e| OrchestrateError::Plan(format!("task listener panicked: {e}")))?;
     let _ = stop_tx.send(true);
     let _ = ctl.await;
-    emit("fleet", json!(control::snapshot(&fleet_state)));
+    emit("fleet", json!({ "uavs": control::snapshot(&fleet_state) }));
     outcome?;
     Ok(report?)
 }

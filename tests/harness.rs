@@ -250,3 +250,18 @@ pub fn free_port(udp: bool) -> u16 {
             .port()
     }
 }
+
+/// The Python of the setup script's venv (pymavlink, mavsdk for interop tests).
+pub fn python() -> PathBuf {
+    let home = std::env::var("A2UAV_HOME").map_or_else(
+        |_| PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/a2uav"),
+        PathBuf::from,
+    );
+    let py = home.join("venv/bin/python");
+    assert!(
+        py.exists(),
+        "{} missing: run deploy/setup.sh (it installs pymavlink for the interop tests)",
+        py.display()
+    );
+    py
+}

@@ -41,6 +41,8 @@ enum Command {
     },
     /// Plan a formation (Greedy-A²-TPP or an STBA baseline) for a mission.
     Plan(PlanArgs),
+    /// Upload a saved plan (from `plan`) to the fleet over MAVLink and exit.
+    Push(PushArgs),
     /// Check an edge TOML and its model (loads the model) and exit.
     Validate {
         #[arg(long, short)]
@@ -48,6 +50,22 @@ enum Command {
         #[command(flatten)]
         settings: ServeSettings,
     },
+}
+
+#[derive(clap::Args, Debug)]
+struct PushArgs {
+    /// Plan JSON written by `a2uav-edge plan`.
+    #[arg(long)]
+    plan: PathBuf,
+    /// Fleet TOML with a `[mavlink]` section (endpoint, home, altitude, signing key).
+    #[arg(long, env = "A2UAV_FLEET")]
+    fleet: Option<PathBuf>,
+    /// MAVLink endpoint (default: `udpin:` on the fleet file's `[mavlink] edge`).
+    #[arg(long)]
+    mavlink: Option<String>,
+    /// Seconds to wait for the UAVs' heartbeats before uploading.
+    #[arg(long, default_value_t = 10.0)]
+    wait_fleet_s: f64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -242,7 +260,8 @@ fn write_qgc(
     std::fs::create_dir_all(dir).with_context(|| format!("{}", dir.display()))?;
     for u in f.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
         let a = Assignment {
-            position: u.pos(),
+            // MAVLink positions are metres from σ, which sits at home.
+            position: a2uav_edge::control::relative_to(f.edge, u.pos()),
             altitude_m: altitude,
             role: u.role,
             target: u.target,
@@ -579,18 +598,22 @@ fn load_or_analyze(
     read_table(q)
 }
 
-fn mission_serve(
-    m: MissionArgs,
-    mission: &PathBuf,
-    settings: &ServeSettings,
-) -> anyhow::Result<a2uav_edge::orchestrate::MissionServe> {
+/// Where and how the edge speaks MAVLink, from the fleet file and flags.
+struct ControlLink {
+    endpoint: a2uav_common::mavlink_link::Endpoint,
+    home: a2uav_common::mission_items::Home,
+    altitude_m: f32,
+    key: Option<a2uav_common::mavlink_link::SigningKey>,
+}
+
+fn control_link(
+    fleet_path: &std::path::Path,
+    mavlink: Option<&str>,
+) -> anyhow::Result<(a2uav_common::fleet::Fleet, ControlLink)> {
     use a2uav_common::mavlink_link::{Endpoint, SigningKey};
-    let fleet_path = settings.fleet.as_ref().ok_or_else(|| {
-        anyhow::anyhow!("--mission needs the fleet file (--fleet or `fleet` in edge.toml)")
-    })?;
     let fleet: a2uav_common::fleet::Fleet = a2uav_common::config::load_toml(fleet_path)?;
     let section = fleet.mavlink.clone();
-    let endpoint: Endpoint = match (&m.mavlink, &section) {
+    let endpoint: Endpoint = match (mavlink, &section) {
         (Some(e), _) => e.parse().map_err(|e| anyhow::anyhow!("--mavlink: {e}"))?,
         (None, Some(s)) => format!("udpin:{}", s.edge)
             .parse()
@@ -624,6 +647,81 @@ fn mission_serve(
     let [lat, lon] = section
         .as_ref()
         .map_or(a2uav_common::fleet::DEFAULT_HOME, |s| s.home);
+    let link = ControlLink {
+        endpoint,
+        home: a2uav_common::mission_items::Home {
+            lat_deg: lat,
+            lon_deg: lon,
+        },
+        altitude_m: section.as_ref().map_or(20.0, |s| s.altitude_m),
+        key,
+    };
+    Ok((fleet, link))
+}
+
+fn push_command(a: PushArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.wait_fleet_s > 0.0, "--wait-fleet-s: expected seconds > 0");
+    let text = std::fs::read_to_string(&a.plan)
+        .with_context(|| format!("{}: cannot read", a.plan.display()))?;
+    let f: a2uav_common::formation::Formation =
+        serde_json::from_str(&text).with_context(|| format!("{}", a.plan.display()))?;
+    let link = match &a.fleet {
+        Some(p) => control_link(p, a.mavlink.as_deref())?.1,
+        None => {
+            let ep = a
+                .mavlink
+                .as_deref()
+                .ok_or_else(|| anyhow::anyhow!("give --fleet FILE or --mavlink udpin:IP:PORT"))?;
+            ControlLink {
+                endpoint: ep.parse().map_err(|e| anyhow::anyhow!("--mavlink: {e}"))?,
+                home: a2uav_common::mission_items::Home {
+                    lat_deg: a2uav_common::fleet::DEFAULT_HOME[0],
+                    lon_deg: a2uav_common::fleet::DEFAULT_HOME[1],
+                },
+                altitude_m: 20.0,
+                key: None,
+            }
+        }
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let results = rt.block_on(a2uav_edge::orchestrate::push_plan(
+        &f,
+        &link.endpoint,
+        link.home,
+        link.altitude_m,
+        link.key.as_ref(),
+        std::time::Duration::from_secs_f64(a.wait_fleet_s),
+    ))?;
+    let mut failed = 0;
+    for (id, r) in &results {
+        match r {
+            Ok(()) => println!("UAV {id}: accepted"),
+            Err(e) => {
+                failed += 1;
+                println!("UAV {id}: {e}");
+            }
+        }
+    }
+    anyhow::ensure!(
+        failed == 0,
+        "{failed} of {} UAVs did not take their mission",
+        results.len()
+    );
+    Ok(())
+}
+
+fn mission_serve(
+    m: MissionArgs,
+    mission: &PathBuf,
+    settings: &ServeSettings,
+) -> anyhow::Result<a2uav_edge::orchestrate::MissionServe> {
+    let fleet_path = settings.fleet.as_ref().ok_or_else(|| {
+        anyhow::anyhow!("--mission needs the fleet file (--fleet or `fleet` in edge.toml)")
+    })?;
+    let (fleet, link) = control_link(fleet_path, m.mavlink.as_deref())?;
     let qpath = m
         .qtable
         .clone()
@@ -632,13 +730,10 @@ fn mission_serve(
     Ok(a2uav_edge::orchestrate::MissionServe {
         mission: load_mission(mission)?,
         q: load_or_analyze(&qpath, m.dataset.as_ref())?,
-        endpoint,
-        home: a2uav_common::mission_items::Home {
-            lat_deg: lat,
-            lon_deg: lon,
-        },
-        altitude_m: section.as_ref().map_or(20.0, |s| s.altitude_m),
-        key,
+        endpoint: link.endpoint,
+        home: link.home,
+        altitude_m: link.altitude_m,
+        key: link.key,
         planner: m.planner,
         milp: a2uav_edge::planner::milp::MilpOptions::default(),
         wait_for_fleet: std::time::Duration::from_secs_f64(m.wait_fleet_s),
@@ -701,6 +796,7 @@ fn main() -> ExitCode {
             Command::Analyze(a) => analyze(a),
             Command::Q { command } => q_command(command),
             Command::Plan(a) => plan_command(a),
+            Command::Push(a) => push_command(a),
             Command::Validate { config, settings } => {
                 let cfg = serve_config(config.as_ref(), settings)?;
                 let clf = a2uav_edge::classifier::Classifier::load(&cfg.model, 1)?;

@@ -248,3 +248,61 @@ pub async fn run(
     outcome?;
     Ok(report?)
 }
+
+/// `a2uav-edge push`: uploads a saved plan to the fleet and returns each
+/// UAV's result (no task listener).
+pub async fn push_plan(
+    f: &Formation,
+    endpoint: &Endpoint,
+    home: Home,
+    altitude_m: f32,
+    key: Option<&SigningKey>,
+    wait: Duration,
+) -> Result<Vec<control::UploadResult>, OrchestrateError> {
+    let link = Link::open(endpoint, EDGE, key)
+        .await
+        .map_err(|source| OrchestrateError::Link {
+            endpoint: endpoint.to_string(),
+            source,
+        })?;
+    let fleet_state = FleetState::default();
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (push_tx, push_rx) = mpsc::channel(1);
+    let ctl = tokio::spawn(
+        Control {
+            link: Arc::new(link),
+            fleet: fleet_state.clone(),
+            clocks: ClockOffsets::default(),
+            home,
+        }
+        .run(push_rx, stop_rx),
+    );
+    let all = missions(f, home, altitude_m).map_err(OrchestrateError::Plan)?;
+    let want: Vec<u8> = all.iter().map(|m| m.0).collect();
+    let alive = wait_for_fleet(&fleet_state, &want, wait).await;
+    let missing: Vec<u8> = want
+        .iter()
+        .copied()
+        .filter(|w| !alive.contains(w))
+        .collect();
+    if !missing.is_empty() {
+        warn!(
+            ?missing,
+            "no heartbeat; pushing anyway (the upload retries)"
+        );
+    }
+    let (done_tx, done_rx) = oneshot::channel();
+    push_tx
+        .send(Push {
+            missions: all,
+            done: done_tx,
+        })
+        .await
+        .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
+    let results = done_rx
+        .await
+        .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
+    let _ = stop_tx.send(true);
+    let _ = ctl.await;
+    Ok(results)
+}

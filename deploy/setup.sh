@@ -8,8 +8,8 @@
 #     onnxruntime/libonnxruntime.so.1.32.0   (from the PyPI onnxruntime wheel)
 #     models/efficientnet-lite0.onnx          (converted by convert_efficientnet_lite.py)
 #     models/imagenet-classes.tsv             (label map)
-#     venv/                                   (numpy + onnx for the converter; pymavlink,
-#                                              mavsdk-grpc for the MAVLink interop tests)
+#     venv/                                   (numpy + onnx for the converter; pymavlink
+#                                              for the MAVLink interop tests)
 #     env                                     (source it: exports ORT_DYLIB_PATH, A2UAV_HOME)
 #
 # Options (environment): A2UAV_HOME, A2UAV_DATASETS (folder holding
@@ -49,11 +49,11 @@ fi
   log "installing numpy + onnx into the venv"
   "$home/venv/bin/pip" install -q --disable-pip-version-check numpy onnx
 }
-# Independent MAVLink peers for the interop tests: pymavlink (GCS and
-# vehicle) and MAVSDK's mavsdk_server (MissionRaw).
-"$home/venv/bin/python" -c "import pymavlink, mavsdk_grpc" 2>/dev/null || {
-  log "installing pymavlink + mavsdk-grpc into the venv"
-  "$home/venv/bin/pip" install -q --disable-pip-version-check "pymavlink>=2.4.40,<2.5" "mavsdk-grpc==4.0.5"
+# An independent MAVLink peer for the interop tests: pymavlink (as ground
+# station, vehicle and autopilot).
+"$home/venv/bin/python" -c "import pymavlink" 2>/dev/null || {
+  log "installing pymavlink into the venv"
+  "$home/venv/bin/pip" install -q --disable-pip-version-check "pymavlink>=2.4.40,<2.5"
 }
 
 # ONNX Runtime: the shared library inside the official PyPI wheel.

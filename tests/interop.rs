@@ -166,9 +166,13 @@ fn plan(dir: &TempDir) -> String {
         .arg(&q)
         .arg("--out")
         .arg(&out)
-        .status()
+        .output()
         .unwrap();
-    assert!(st.success());
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     out.display().to_string()
 }
 
@@ -241,4 +245,65 @@ fn edge_reports_a_vehicle_that_refuses_the_mission() {
         "{stdout}"
     );
     assert_eq!(v["result"], "rejected");
+}
+
+#[test]
+fn agent_forwards_the_waypoint_to_an_autopilot_and_follows_it() {
+    let dir = TempDir::new("interop-autopilot");
+    let (gcs_port, ap_port) = (free_port(true), free_port(true));
+    let args: Vec<String> = [
+        "--fleet",
+        &repo()
+            .join("config/fleet-loopback.toml")
+            .display()
+            .to_string(),
+        "--id",
+        "3",
+        "--mavlink",
+        &format!("udpout:127.0.0.1:{gcs_port}"),
+        "--autopilot",
+        &format!("udpin:127.0.0.1:{ap_port}"),
+        "--listen",
+        "127.0.0.1:0",
+        "--upstream",
+        "127.0.0.1:1",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut a = Daemon::start("agent", &bin("a2uav-agent"), &args, &dir.0, &[]);
+    a.wait_event("listening", Duration::from_secs(20));
+    let autopilot = Command::new(python())
+        .args([
+            script("vehicle.py"),
+            ap_port.to_string(),
+            "1".into(),
+            "autopilot".into(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let gcs = Command::new(python())
+        .args([script("gcs_upload.py"), gcs_port.to_string(), "3".into()])
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
+    assert_eq!(step(&lines(&gcs), "good")["ack"], 0);
+    let ap = autopilot.wait_with_output().unwrap();
+    let v: Value = serde_json::from_slice(&ap.stdout).unwrap();
+    assert_eq!(v["result"], "accepted", "{v}");
+    let cmds: Vec<u64> = v["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["command"].as_u64().unwrap())
+        .collect();
+    // The waypoint and MAVSDK's speed item go through; our USER_1 does not.
+    assert_eq!(cmds, vec![16, 178], "{v}");
+    let reached = a.wait_event("on_station", Duration::from_secs(20));
+    let p = reached["position"].as_array().unwrap();
+    assert!((p[0].as_f64().unwrap() - 20.0).abs() < 0.05, "{reached}");
+    assert!((p[1].as_f64().unwrap() - 30.0).abs() < 0.05, "{reached}");
+    assert!(a.terminate(Duration::from_secs(10)).success());
 }

@@ -7,6 +7,8 @@ Modes:
              for item 0 twice and, after a silence, for item 1 twice
              (the edge must answer every request), then accept
   reject     answer MISSION_COUNT with MAV_MISSION_NO_SPACE
+  autopilot  accept, then "fly": stream GLOBAL_POSITION_INT at the
+             waypoint and send MISSION_ITEM_REACHED (an agent's autopilot)
 
 Prints one JSON line at the end: the counts seen and the items received.
 """
@@ -45,7 +47,7 @@ def main():
                 m.mav.mission_ack_send(254, 190, mav.MAV_MISSION_NO_SPACE, mav.MAV_MISSION_TYPE_MISSION)
                 result = "rejected"
                 break
-            if counts == 1:
+            if counts == 1 and mode == "rerequest":
                 continue  # lost: the edge has to send it again
             count = msg.count
             request(0)
@@ -63,7 +65,14 @@ def main():
                 time.sleep(0.3)
                 request(nxt)
                 request(nxt)
-    # Keep the heartbeat going briefly so the edge sees the ACK land.
+    if mode == "autopilot" and result == "accepted":
+        wp = items[0]
+        for _ in range(5):
+            m.mav.global_position_int_send(0, wp["x"], wp["y"], int(wp["z"] * 1000),
+                                           int(wp["z"] * 1000), 0, 0, 0, 65535)
+            time.sleep(0.1)
+        m.mav.mission_item_reached_send(0)
+    # Keep the heartbeat going briefly so the peer sees the ACK land.
     time.sleep(0.3)
     print(json.dumps(dict(result=result, counts=counts, requests=requests,
                           items=[items[k] for k in sorted(items)])), flush=True)

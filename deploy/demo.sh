@@ -1,14 +1,26 @@
 #!/usr/bin/env bash
 # The loopback demo: sets up everything (deploy/setup.sh), builds release
-# binaries, then runs an edge server and four agents on 127.0.0.1 with the
-# 2-hop fleet of config/fleet-loopback.toml, replaying the shared ImageNet
-# sample: UAV 3 watches a Maritime target at level 10 through relay UAV 1,
-# UAV 4 a Wildlife target at level 40 through relay UAV 2. Each watcher sends
-# TASKS tasks (default 240, 10 s at 24 fps); then everything is stopped with
-# SIGTERM, leaves first, and the edge prints its report.
+# binaries, then runs an edge server and four agents on 127.0.0.1 replaying
+# the shared ImageNet sample.
+#
+# Default (MODE=mavlink), the whole system: the edge profiles a quick Q table
+# with A²-TA (11 levels, every 4th image; cached in out/demo/q.json), waits
+# for the four agents' MAVLink heartbeats, plans config/mission-loopback.toml
+# with Greedy-A²-TPP, pushes every UAV its assignment as a MAVLink mission;
+# the agents fly there (kinematic model, 5 m/s), retarget their uplinks to
+# the planned next hops, and the watchers stream at the planned levels.
+#
+# MODE=static: the fixed 2-hop fleet of config/fleet-loopback.toml (UAV 3
+# watches Maritime at level 10 via relay 1, UAV 4 Wildlife at level 40 via
+# relay 2), no control plane.
+#
+# Each watcher sends TASKS tasks (default 240, 10 s at 24 fps); then
+# everything is stopped with SIGTERM, leaves first, and the edge prints its
+# report.
 #
 #   deploy/demo.sh                    # defaults
 #   TASKS=500 deploy/demo.sh          # the paper's 500 tasks per target
+#   MODE=static deploy/demo.sh
 #   A2UAV_DATASETS=/path deploy/demo.sh
 set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -33,12 +45,7 @@ wait_for() { # file pattern seconds
   echo "[demo] timed out waiting for $2 in $1" >&2; tail -n 20 "${1%.out}.log" >&2; exit 1
 }
 
-echo "[demo] starting the edge server"
-"$bin/a2uav-edge" serve --config config/edge.toml --report "$out/report.json" \
-  >"$out/edge.out" 2>"$out/edge.log" & pids+=($!)
-edge_pid=$!
-wait_for "$out/edge.out" '"listening"' 60
-
+mode=${MODE:-mavlink}
 agent() { # id extra-args...
   local id=$1; shift
   "$bin/a2uav-agent" --config config/agent.toml --id "$id" \
@@ -46,19 +53,56 @@ agent() { # id extra-args...
     >"$out/uav$id.out" 2>"$out/uav$id.log" & pids+=($!)
   wait_for "$out/uav$id.out" '"listening"' 30
 }
-echo "[demo] starting relays UAV 1, 2 and watchers UAV 3, 4 ($tasks tasks each)"
-agent 1; relay1=$!
-agent 2; relay2=$!
-agent 3 --tasks "$tasks"; w3=$!
-agent 4 --tasks "$tasks"; w4=$!
+agent_pids=()
+if [ "$mode" = static ]; then
+  echo "[demo] starting the edge server"
+  "$bin/a2uav-edge" serve --config config/edge.toml --report "$out/report.json" \
+    >"$out/edge.out" 2>"$out/edge.log" & pids+=($!)
+  edge_pid=$!
+  wait_for "$out/edge.out" '"listening"' 60
+  echo "[demo] starting relays UAV 1, 2 and watchers UAV 3, 4 ($tasks tasks each)"
+  agent 1; relay1=$!
+  agent 2; relay2=$!
+  agent 3 --tasks "$tasks"; w3=$!
+  agent 4 --tasks "$tasks"; w4=$!
+  agent_pids=("$w3" "$w4" "$relay1" "$relay2")
+  watchers=(3 4)
+else
+  q=$out/q.json
+  if [ ! -f "$q" ]; then
+    echo "[demo] A²-TA: a quick Q table (11 levels, every 4th image)"
+    "$bin/a2uav-edge" analyze --dataset "$datasets/imagenet-sample" --scenarios config/scenarios.toml \
+      --levels 1,10,20,30,40,50,60,70,80,90,100 --every 4 --out "$q" 2>"$out/analyze.log"
+  fi
+  echo "[demo] starting the edge server (plans config/mission-loopback.toml once the fleet is up)"
+  "$bin/a2uav-edge" serve --config config/edge.toml --fleet config/fleet-mavlink.toml \
+    --mission config/mission-loopback.toml --qtable "$q" --report "$out/report.json" \
+    >"$out/edge.out" 2>"$out/edge.log" & pids+=($!)
+  edge_pid=$!
+  wait_for "$out/edge.out" '"listening"' 60
+  echo "[demo] starting UAVs 1-4 at σ; they wait for their missions"
+  for id in 1 2 3 4; do
+    agent "$id" --fleet config/fleet-mavlink.toml --mission config/mission-loopback.toml --tasks "$tasks"
+    agent_pids+=($!)
+  done
+  wait_for "$out/edge.out" '"plan_pushed"' 60
+  grep '"plan"' "$out/edge.out" | head -n1
+  watchers=()
+  for id in 1 2 3 4; do
+    wait_for "$out/uav$id.out" '"assignment"' 30
+    grep -q '"role":"watch"' "$out/uav$id.out" && watchers+=("$id")
+  done
+  echo "[demo] watchers: UAV ${watchers[*]} (flying to station, then $tasks tasks each)"
+fi
 
-for id in 3 4; do
-  for _ in $(seq 1 $(( tasks + 600 ))); do
+for id in "${watchers[@]}"; do
+  for _ in $(seq 1 $(( tasks + 1200 ))); do
     grep -q generation_done "$out/uav$id.out" && break; sleep 0.1
   done
 done
 echo "[demo] watchers done; stopping leaves first"
-for p in $w3 $w4 $relay1 $relay2; do kill -TERM "$p"; wait "$p" || true; done
+sleep 1
+for p in "${agent_pids[@]}"; do kill -TERM "$p"; wait "$p" || true; done
 kill -TERM "$edge_pid"; wait "$edge_pid" || true
 pids=()
 

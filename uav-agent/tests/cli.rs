@@ -104,3 +104,56 @@ fn out_of_range_flag_is_rejected() {
     assert_eq!(code, 0);
     assert!(out.contains("configuration OK: UAV 1"), "{out}");
 }
+
+#[test]
+fn mavlink_fleet_and_mission_configs_validate() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let fleet = format!("{root}/config/fleet-mavlink.toml");
+    let mission = format!("{root}/config/mission-loopback.toml");
+    let out = agent()
+        .args([
+            "--fleet",
+            &fleet,
+            "--id",
+            "3",
+            "--mission",
+            &mission,
+            "validate",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn bad_mavlink_settings_are_named() {
+    let (code, err) = stderr_of(&[
+        "--fleet",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../config/fleet-loopback.toml"),
+        "--id",
+        "3",
+        "--mavlink",
+        "tcp:1.2.3.4:5",
+        "validate",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("--mavlink") && err.contains("unknown scheme"),
+        "{err}"
+    );
+    let fleet = scratch(
+        "fleet-bad-mavlink.toml",
+        "deadline_ms = 100\n[edge]\ndata_addr = \"127.0.0.1:7000\"\n[mavlink]\nedge = \"somewhere\"\n\
+         [[uav]]\nid = 1\ndata_addr = \"127.0.0.1:0\"\nnext_hop = \"edge\"\nrole = \"relay\"\n",
+    );
+    let (code, err) = stderr_of(&["--fleet", fleet.to_str().unwrap(), "--id", "1", "validate"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("fleet-bad-mavlink.toml") && err.contains("mavlink.edge"),
+        "{err}"
+    );
+}

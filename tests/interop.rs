@@ -34,8 +34,8 @@ fn script(name: &str) -> String {
         .to_string()
 }
 
-fn agent(dir: &TempDir, fleet: &str, port: u16) -> Daemon {
-    let args: Vec<String> = [
+fn agent(dir: &TempDir, fleet: &str, port: u16, extra: &[&str]) -> Daemon {
+    let mut args: Vec<String> = [
         "--fleet",
         fleet,
         "--id",
@@ -50,6 +50,7 @@ fn agent(dir: &TempDir, fleet: &str, port: u16) -> Daemon {
     .iter()
     .map(|s| s.to_string())
     .collect();
+    args.extend(extra.iter().map(|s| s.to_string()));
     let mut a = Daemon::start("agent", &bin("a2uav-agent"), &args, &dir.0, &[]);
     a.wait_event("listening", Duration::from_secs(20));
     a
@@ -63,7 +64,7 @@ fn pymavlink_ground_station_uploads_a_mission_the_agent_applies() {
         .join("config/fleet-loopback.toml")
         .display()
         .to_string();
-    let mut a = agent(&dir, &fleet, port);
+    let mut a = agent(&dir, &fleet, port, &[]);
     let out = Command::new(python())
         .args([script("gcs_upload.py"), port.to_string(), "3".into()])
         .stderr(Stdio::inherit())
@@ -125,7 +126,7 @@ fn signed_agent_ignores_unsigned_uploads_and_takes_signed_ones() {
         1,
     );
     std::fs::write(&fleet, with_mavlink).unwrap();
-    let mut a = agent(&dir, &fleet.display().to_string(), port);
+    let mut a = agent(&dir, &fleet.display().to_string(), port, &[]);
     let out = Command::new(python())
         .args([
             script("gcs_upload.py"),
@@ -251,28 +252,12 @@ fn edge_reports_a_vehicle_that_refuses_the_mission() {
 fn agent_forwards_the_waypoint_to_an_autopilot_and_follows_it() {
     let dir = TempDir::new("interop-autopilot");
     let (gcs_port, ap_port) = (free_port(true), free_port(true));
-    let args: Vec<String> = [
-        "--fleet",
-        &repo()
-            .join("config/fleet-loopback.toml")
-            .display()
-            .to_string(),
-        "--id",
-        "3",
-        "--mavlink",
-        &format!("udpout:127.0.0.1:{gcs_port}"),
-        "--autopilot",
-        &format!("udpin:127.0.0.1:{ap_port}"),
-        "--listen",
-        "127.0.0.1:0",
-        "--upstream",
-        "127.0.0.1:1",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let mut a = Daemon::start("agent", &bin("a2uav-agent"), &args, &dir.0, &[]);
-    a.wait_event("listening", Duration::from_secs(20));
+    let fleet = repo()
+        .join("config/fleet-loopback.toml")
+        .display()
+        .to_string();
+    let ap = format!("udpin:127.0.0.1:{ap_port}");
+    let mut a = agent(&dir, &fleet, gcs_port, &["--autopilot", &ap]);
     let autopilot = Command::new(python())
         .args([
             script("vehicle.py"),

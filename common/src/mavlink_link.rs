@@ -88,6 +88,20 @@ impl fmt::Display for Endpoint {
     }
 }
 
+/// A `HEARTBEAT` from a non-autopilot component of type `t` (the edge is a
+/// GCS, agents are onboard controllers).
+pub fn heartbeat(t: mavlink::dialects::common::MavType) -> MavMessage {
+    use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState};
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: t,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 /// A fleet's MAVLink 2 signing key.
 #[derive(Clone, PartialEq, Eq)]
 pub struct SigningKey(pub [u8; 32]);
@@ -422,17 +436,10 @@ fn open_serial(path: &str, baud: u32, signing: Option<SigningConfig>) -> io::Res
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavState, MavType};
+    use mavlink::dialects::common::MavType;
 
     fn hb() -> MavMessage {
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: mavlink::dialects::common::MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        })
+        heartbeat(MavType::MAV_TYPE_ONBOARD_CONTROLLER)
     }
 
     #[test]

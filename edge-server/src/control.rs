@@ -25,8 +25,7 @@ use a2uav_common::mission_protocol::Peer;
 use a2uav_common::mission_upload::{MissionSender, SenderOutput, UploadError};
 use a2uav_common::timesync::OffsetEstimator;
 use mavlink::dialects::common::{
-    HEARTBEAT_DATA, MISSION_ITEM_INT_DATA, MavAutopilot, MavMessage, MavMissionType, MavModeFlag,
-    MavState, MavType, TIMESYNC_DATA,
+    MISSION_ITEM_INT_DATA, MavMessage, MavMissionType, MavType, TIMESYNC_DATA,
 };
 use serde::Serialize;
 use serde_json::json;
@@ -100,14 +99,7 @@ fn now_ns() -> i64 {
 }
 
 fn edge_heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_GCS,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
+    a2uav_common::mavlink_link::heartbeat(MavType::MAV_TYPE_GCS)
 }
 
 struct Batch {

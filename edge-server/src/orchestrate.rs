@@ -101,6 +101,69 @@ async fn wait_for_fleet(fleet: &FleetState, want: &[u8], limit: Duration) -> Vec
     }
 }
 
+/// A running control loop and the handles to drive it.
+struct Running {
+    fleet: FleetState,
+    pushes: mpsc::Sender<Push>,
+    stop: watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Running {
+    async fn start(
+        endpoint: &Endpoint,
+        key: Option<&SigningKey>,
+        home: Home,
+        clocks: ClockOffsets,
+    ) -> Result<Self, OrchestrateError> {
+        let link =
+            Link::open(endpoint, EDGE, key)
+                .await
+                .map_err(|source| OrchestrateError::Link {
+                    endpoint: endpoint.to_string(),
+                    source,
+                })?;
+        info!(%endpoint, signed = key.is_some(), "MAVLink endpoint up");
+        let fleet = FleetState::default();
+        let (stop, stop_rx) = watch::channel(false);
+        let (pushes, push_rx) = mpsc::channel(1);
+        let task = tokio::spawn(
+            Control {
+                link: Arc::new(link),
+                fleet: fleet.clone(),
+                clocks,
+                home,
+            }
+            .run(push_rx, stop_rx),
+        );
+        Ok(Self {
+            fleet,
+            pushes,
+            stop,
+            task,
+        })
+    }
+
+    /// Uploads every mission at once; each UAV's result.
+    async fn push(
+        &self,
+        missions: Vec<(u8, Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>)>,
+    ) -> Result<Vec<control::UploadResult>, OrchestrateError> {
+        let stopped = || OrchestrateError::Plan("control plane stopped".into());
+        let (done, done_rx) = oneshot::channel();
+        self.pushes
+            .send(Push { missions, done })
+            .await
+            .map_err(|_| stopped())?;
+        done_rx.await.map_err(|_| stopped())
+    }
+
+    async fn stop(self) {
+        let _ = self.stop.send(true);
+        let _ = self.task.await;
+    }
+}
+
 /// Plans, pushes and serves until `shutdown`.
 pub async fn run(
     m: MissionServe,
@@ -110,25 +173,8 @@ pub async fn run(
 ) -> Result<Report, OrchestrateError> {
     let clocks = ClockOffsets::default();
     cfg.clocks = clocks.clone();
-    let link = Link::open(&m.endpoint, EDGE, m.key.as_ref())
-        .await
-        .map_err(|source| OrchestrateError::Link {
-            endpoint: m.endpoint.to_string(),
-            source,
-        })?;
-    info!(endpoint = %m.endpoint, signed = m.key.is_some(), "MAVLink endpoint up");
-    let fleet_state = FleetState::default();
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let (push_tx, push_rx) = mpsc::channel(1);
-    let ctl = tokio::spawn(
-        Control {
-            link: Arc::new(link),
-            fleet: fleet_state.clone(),
-            clocks,
-            home: m.home,
-        }
-        .run(push_rx, stop_rx),
-    );
+    let ctl = Running::start(&m.endpoint, m.key.as_ref(), m.home, clocks).await?;
+    let fleet_state = ctl.fleet.clone();
 
     // The data plane first: UAVs stream as soon as they are on station.
     let (serve_stop_tx, mut serve_stop_rx) = watch::channel(false);
@@ -195,17 +241,7 @@ pub async fn run(
         );
         info!(planner = %f.planner, expected_per_s = f.expected_accomplished_per_s, "plan ready; pushing missions");
         let missions = missions(&f, m.home, m.altitude_m).map_err(OrchestrateError::Plan)?;
-        let (done_tx, done_rx) = oneshot::channel();
-        push_tx
-            .send(Push {
-                missions,
-                done: done_tx,
-            })
-            .await
-            .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
-        let results = done_rx
-            .await
-            .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
+        let results = ctl.push(missions).await?;
         let failed: Vec<u8> = results
             .iter()
             .filter(|r| r.1.is_err())
@@ -242,8 +278,7 @@ pub async fn run(
     };
     let report =
         report.map_err(|e| OrchestrateError::Plan(format!("task listener panicked: {e}")))?;
-    let _ = stop_tx.send(true);
-    let _ = ctl.await;
+    ctl.stop().await;
     emit("fleet", json!({ "uavs": control::snapshot(&fleet_state) }));
     outcome?;
     Ok(report?)
@@ -259,27 +294,10 @@ pub async fn push_plan(
     key: Option<&SigningKey>,
     wait: Duration,
 ) -> Result<Vec<control::UploadResult>, OrchestrateError> {
-    let link = Link::open(endpoint, EDGE, key)
-        .await
-        .map_err(|source| OrchestrateError::Link {
-            endpoint: endpoint.to_string(),
-            source,
-        })?;
-    let fleet_state = FleetState::default();
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let (push_tx, push_rx) = mpsc::channel(1);
-    let ctl = tokio::spawn(
-        Control {
-            link: Arc::new(link),
-            fleet: fleet_state.clone(),
-            clocks: ClockOffsets::default(),
-            home,
-        }
-        .run(push_rx, stop_rx),
-    );
+    let ctl = Running::start(endpoint, key, home, ClockOffsets::default()).await?;
     let all = missions(f, home, altitude_m).map_err(OrchestrateError::Plan)?;
     let want: Vec<u8> = all.iter().map(|m| m.0).collect();
-    let alive = wait_for_fleet(&fleet_state, &want, wait).await;
+    let alive = wait_for_fleet(&ctl.fleet, &want, wait).await;
     let missing: Vec<u8> = want
         .iter()
         .copied()
@@ -291,18 +309,7 @@ pub async fn push_plan(
             "no heartbeat; pushing anyway (the upload retries)"
         );
     }
-    let (done_tx, done_rx) = oneshot::channel();
-    push_tx
-        .send(Push {
-            missions: all,
-            done: done_tx,
-        })
-        .await
-        .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
-    let results = done_rx
-        .await
-        .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
-    let _ = stop_tx.send(true);
-    let _ = ctl.await;
-    Ok(results)
+    let results = ctl.push(all).await;
+    ctl.stop().await;
+    results
 }

@@ -28,9 +28,8 @@ use a2uav_common::mission_items::{self, Assignment, Home, autopilot_items};
 use a2uav_common::mission_protocol::{MissionReceiver, Output, Peer};
 use a2uav_common::mission_upload::{MissionSender, SenderOutput};
 use mavlink::dialects::common::{
-    BATTERY_STATUS_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, MISSION_ITEM_REACHED_DATA,
-    MavAutopilot, MavBatteryFunction, MavBatteryType, MavMessage, MavMissionType, MavModeFlag,
-    MavState, MavType, TIMESYNC_DATA,
+    BATTERY_STATUS_DATA, GLOBAL_POSITION_INT_DATA, MISSION_ITEM_REACHED_DATA, MavBatteryFunction,
+    MavBatteryType, MavMessage, MavMissionType, MavType, TIMESYNC_DATA,
 };
 use serde_json::json;
 use tokio::sync::watch;
@@ -68,14 +67,7 @@ fn now_ns() -> i64 {
 }
 
 fn heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
+    a2uav_common::mavlink_link::heartbeat(MavType::MAV_TYPE_ONBOARD_CONTROLLER)
 }
 
 struct Autopilot {

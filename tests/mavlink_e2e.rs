@@ -6,8 +6,9 @@
 //!
 //! Asserts: every UAV accepted its mission; each agent applied exactly what
 //! the edge planned (role, target, level, next hop, position relative to σ);
-//! the report counts every watcher's tasks at the planned level; TIMESYNC
-//! gave every UAV a clock offset; everything exits cleanly on SIGTERM.
+//! the report counts every watcher's tasks; TIMESYNC measured every UAV's
+//! clock offset (the fleet runs deliberately 2 s behind the edge) and no
+//! task expired for it; everything exits cleanly on SIGTERM.
 //!
 //! Needs `deploy/setup.sh` (ONNX Runtime + model) and the shared dataset.
 
@@ -133,6 +134,12 @@ fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
         .iter()
         .map(|a| a.to_string())
         .collect();
+        // The fleet's clocks run 2 s behind the edge's (they agree with
+        // each other, as GPS-disciplined clocks would, so relays judge
+        // deadlines correctly): without the TIMESYNC correction every task
+        // would look 2 s old at the edge (Δ = 1 s) and expire.
+        let mut args = args;
+        args.extend(["--clock-skew-ms".to_string(), "-2000".to_string()]);
         agents.insert(
             id,
             Daemon::start(&format!("uav{id}"), &bin("a2uav-agent"), &args, &dir.0, &[]),
@@ -229,11 +236,14 @@ fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
         });
     assert_eq!(uavs.len(), 4, "{uavs:?}");
     for u in uavs {
+        let want = -2000.0;
         assert!(
             u["clock_offset_ms"]
                 .as_f64()
-                .is_some_and(|o| o.abs() < 50.0),
+                .is_some_and(|o| (o - want).abs() < 50.0),
             "{u}"
         );
     }
+    // Nothing expired: the tasks were judged on the edge clock.
+    assert_eq!(report["overall"]["expired"], 0, "{report}");
 }

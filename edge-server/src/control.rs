@@ -311,6 +311,17 @@ pub fn alive(fleet: &FleetState) -> Vec<u8> {
         .collect()
 }
 
+/// UAV ids alive now whose clock offset is known.
+pub fn synced(fleet: &FleetState) -> Vec<u8> {
+    fleet
+        .read()
+        .unwrap_or_else(PoisonError::into_inner)
+        .values()
+        .filter(|s| s.alive && s.clock_offset_ms.is_some())
+        .map(|s| s.id)
+        .collect()
+}
+
 /// A snapshot for reports and logs.
 pub fn snapshot(fleet: &FleetState) -> Vec<UavStatus> {
     fleet

@@ -90,11 +90,15 @@ pub fn missions(
         .collect()
 }
 
+/// Waits until every UAV in `want` is alive and has a clock offset (so its
+/// first task is already judged on the edge clock), or `limit` passes;
+/// returns the UAVs alive by then.
 async fn wait_for_fleet(fleet: &FleetState, want: &[u8], limit: Duration) -> Vec<u8> {
     let start = Instant::now();
     loop {
-        let alive = control::alive(fleet);
-        if want.iter().all(|w| alive.contains(w)) || start.elapsed() >= limit {
+        let ready = control::synced(fleet);
+        if want.iter().all(|w| ready.contains(w)) || start.elapsed() >= limit {
+            let alive = control::alive(fleet);
             return want.iter().copied().filter(|w| alive.contains(w)).collect();
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -197,7 +201,7 @@ pub async fn run(
         info!(
             uavs = want.len(),
             timeout_s = m.wait_for_fleet.as_secs_f64(),
-            "waiting for the fleet's heartbeats"
+            "waiting for the fleet's heartbeats and clock offsets"
         );
         let alive = wait_for_fleet(&fleet_state, &want, m.wait_for_fleet).await;
         let missing: Vec<u8> = want

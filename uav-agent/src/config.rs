@@ -82,6 +82,10 @@ pub struct AgentSettings {
     /// each target's scenario (which images a replayed target shows).
     #[arg(long)]
     pub mission: Option<PathBuf>,
+    /// Run this agent's clock this many ms off (testbeds: what an
+    /// unsynchronised companion computer looks like to the edge).
+    #[arg(long, allow_hyphen_values = true)]
+    pub clock_skew_ms: Option<i64>,
 }
 
 impl Validate for AgentSettings {
@@ -175,6 +179,7 @@ impl AgentSettings {
             autopilot: self.autopilot.or(file.autopilot),
             speed: self.speed.or(file.speed),
             mission: self.mission.or(file.mission),
+            clock_skew_ms: self.clock_skew_ms.or(file.clock_skew_ms),
         }
     }
 }
@@ -212,6 +217,7 @@ pub struct AgentConfig {
     pub control: Option<ControlConfig>,
     /// Target id → scenario, for replaying the right images.
     pub target_scenarios: BTreeMap<u32, String>,
+    pub clock_skew_ms: i64,
 }
 
 /// A configuration that cannot run.
@@ -296,6 +302,7 @@ impl AgentConfig {
             deadline_us: fleet.deadline_ms * 1000,
             control,
             target_scenarios,
+            clock_skew_ms: s.clock_skew_ms.unwrap_or(0),
             entry,
             fleet,
         })

@@ -44,6 +44,10 @@ fn main() -> ExitCode {
     daemon::init_tracing("info", cli.log_json);
     let result = (|| -> anyhow::Result<()> {
         let cfg = AgentConfig::resolve(settings(&cli)?)?;
+        if cfg.clock_skew_ms != 0 {
+            a2uav_common::clock::set_skew_us(cfg.clock_skew_ms * 1000);
+            tracing::warn!(skew_ms = cfg.clock_skew_ms, "clock deliberately skewed");
+        }
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .enable_all()

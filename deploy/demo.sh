@@ -4,7 +4,8 @@
 # the shared ImageNet sample.
 #
 # Default (MODE=mavlink), the whole system: the edge profiles a quick Q table
-# with A²-TA (11 levels, every 4th image; cached in out/demo/q.json), waits
+# with A²-TA (the mission's two scenarios, 11 levels; cached in
+# out/demo/q.json), waits
 # for the four agents' MAVLink heartbeats, plans config/mission-loopback.toml
 # with Greedy-A²-TPP, pushes every UAV its assignment as a MAVLink mission;
 # the agents fly there (kinematic model, 5 m/s), retarget their uplinks to
@@ -70,9 +71,10 @@ if [ "$mode" = static ]; then
 else
   q=$out/q.json
   if [ ! -f "$q" ]; then
-    echo "[demo] A²-TA: a quick Q table (11 levels, every 4th image)"
+    echo "[demo] A²-TA: a quick Q table for the mission's scenarios (11 levels)"
     "$bin/a2uav-edge" analyze --dataset "$datasets/imagenet-sample" --scenarios config/scenarios.toml \
-      --levels 1,10,20,30,40,50,60,70,80,90,100 --every 4 --out "$q" 2>"$out/analyze.log"
+      --scenario maritime --scenario wildlife --levels 1,10,20,30,40,50,60,70,80,90,100 \
+      --out "$q" 2>"$out/analyze.log"
   fi
   echo "[demo] starting the edge server (plans config/mission-loopback.toml once the fleet is up)"
   "$bin/a2uav-edge" serve --config config/edge.toml --fleet config/fleet-mavlink.toml \

@@ -20,6 +20,7 @@
 //! - [`mission_protocol`]: the mission upload receiver as a state machine.
 //! - [`mission_upload`]: the mission upload sender as a state machine.
 //! - [`timesync`]: clock offset estimation from MAVLink `TIMESYNC` replies.
+//! - `quic` (feature `tokio`): QUIC + mutual TLS from a fleet CA for the task relay.
 //! - `mavlink_link` (feature `tokio`): a MAVLink endpoint (UDP, serial), signed or not.
 //! - [`fleet`]: the static fleet description (who watches what, who relays
 //!   to whom) and its validation as a tree rooted at the edge.
@@ -51,6 +52,8 @@ pub mod mission_protocol;
 pub mod mission_upload;
 pub mod qgc;
 pub mod qtable;
+#[cfg(feature = "tokio")]
+pub mod quic;
 pub mod scenario;
 pub mod timesync;
 pub mod uav_to_edge;

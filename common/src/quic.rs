@@ -1,0 +1,391 @@
+//! QUIC for the task relay: TLS 1.3 with mutual authentication from a fleet
+//! CA, and the identities the certificates carry.
+//!
+//! Why QUIC here (paper, channel errors): over TCP one lost segment stalls
+//! every frame queued behind it, and a frame that will miss its deadline is
+//! still retransmitted. With one unidirectional stream per task there is no
+//! head-of-line blocking between tasks, and a sender can reset a stream
+//! whose deadline has passed so its bytes stop taking the link.
+//!
+//! Identities: every certificate is issued by the fleet CA with one DNS
+//! subject-alternative name, `edge.a2uav` for σ or `uav-N.a2uav` for UAV N.
+//! A client checks that the server is the next hop it meant to reach (the
+//! name), a server requires a client certificate from the same CA and reads
+//! the UAV id from it, so frames can be checked against who sent them.
+//!
+//! Files (written by `a2uav-edge certs init|issue`), in one folder:
+//! `ca.pem` (+ `ca.key`, kept on the edge), `edge.pem`/`edge.key`,
+//! `uav-N.pem`/`uav-N.key`.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Once};
+use std::time::Duration;
+
+use rustls::pki_types::pem::PemObject;
+use rustls::pki_types::{CertificateDer, PrivateKeyDer};
+use serde::{Deserialize, Serialize};
+
+/// ALPN of the task relay protocol.
+pub const ALPN: &[u8] = b"a2uav-tasks/1";
+/// Stream error code: the task's deadline passed in flight.
+pub const RESET_EXPIRED: u32 = 1;
+/// Stream error code: the receiver refused the frame (too large, malformed, wrong origin).
+pub const STOP_REFUSED: u32 = 2;
+
+/// Who a certificate belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Identity {
+    Edge,
+    Uav(u32),
+}
+
+impl Identity {
+    /// The DNS name in the certificate.
+    pub fn dns_name(self) -> String {
+        match self {
+            Self::Edge => "edge.a2uav".into(),
+            Self::Uav(n) => format!("uav-{n}.a2uav"),
+        }
+    }
+
+    /// The file stem of this identity's certificate and key.
+    pub fn file_stem(self) -> String {
+        match self {
+            Self::Edge => "edge".into(),
+            Self::Uav(n) => format!("uav-{n}"),
+        }
+    }
+
+    pub fn from_dns_name(s: &str) -> Option<Self> {
+        if s == "edge.a2uav" {
+            return Some(Self::Edge);
+        }
+        let n = s.strip_prefix("uav-")?.strip_suffix(".a2uav")?;
+        n.parse().ok().map(Self::Uav)
+    }
+
+    /// Reads the identity from a certificate's subject-alternative names.
+    pub fn from_cert(der: &[u8]) -> Result<Self, String> {
+        let (_, cert) = x509_parser::parse_x509_certificate(der)
+            .map_err(|e| format!("unreadable certificate: {e}"))?;
+        let san = cert
+            .subject_alternative_name()
+            .map_err(|e| format!("bad subjectAltName: {e}"))?
+            .ok_or("certificate has no subjectAltName")?;
+        san.value
+            .general_names
+            .iter()
+            .find_map(|n| match n {
+                x509_parser::extensions::GeneralName::DNSName(d) => Self::from_dns_name(d),
+                _ => None,
+            })
+            .ok_or_else(|| "certificate names no edge.a2uav or uav-N.a2uav".into())
+    }
+}
+
+impl fmt::Display for Identity {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Edge => f.write_str("edge"),
+            Self::Uav(n) => write!(f, "UAV {n}"),
+        }
+    }
+}
+
+/// Installs the ring crypto provider for rustls once per process. (With a
+/// second provider anywhere in the build, rustls cannot pick one itself and
+/// its config builders panic.)
+pub fn install_crypto_provider() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // rustls 0.23.48 deprecates the ring provider for lacking
+        // post-quantum key exchange; aws-lc-rs has it but needs cmake + nasm
+        // and minutes of build on a Pi. Classical X25519 it is, for now.
+        #[allow(deprecated)]
+        let _ = rustls::crypto::ring::default_provider().install_default();
+    });
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TlsError {
+    #[error("{path}: {message}")]
+    File { path: PathBuf, message: String },
+    #[error("TLS configuration: {0}")]
+    Config(String),
+}
+
+/// This node's certificate, key and the fleet CA.
+#[derive(Debug)]
+pub struct FleetTls {
+    pub me: Identity,
+    roots: Arc<rustls::RootCertStore>,
+    chain: Vec<CertificateDer<'static>>,
+    key: PrivateKeyDer<'static>,
+}
+
+impl Clone for FleetTls {
+    fn clone(&self) -> Self {
+        Self {
+            me: self.me,
+            roots: self.roots.clone(),
+            chain: self.chain.clone(),
+            key: self.key.clone_key(),
+        }
+    }
+}
+
+fn file_err(path: &Path, message: impl fmt::Display) -> TlsError {
+    TlsError::File {
+        path: path.to_path_buf(),
+        message: message.to_string(),
+    }
+}
+
+fn certs_in(path: &Path) -> Result<Vec<CertificateDer<'static>>, TlsError> {
+    let certs: Vec<_> = CertificateDer::pem_file_iter(path)
+        .map_err(|e| file_err(path, format!("cannot read: {e}")))?
+        .collect::<Result<_, _>>()
+        .map_err(|e| file_err(path, format!("bad PEM: {e}")))?;
+    if certs.is_empty() {
+        return Err(file_err(path, "no certificate in the file"));
+    }
+    Ok(certs)
+}
+
+/// Keep-alive and idle timeout for a radio link: a 1 s keep-alive holds NAT
+/// and lets a lost peer show up within the 10 s idle timeout; up to 256
+/// task streams in flight per connection.
+pub fn transport_config() -> quinn::TransportConfig {
+    let mut t = quinn::TransportConfig::default();
+    t.keep_alive_interval(Some(Duration::from_secs(1)));
+    if let Ok(idle) = quinn::IdleTimeout::try_from(Duration::from_secs(10)) {
+        t.max_idle_timeout(Some(idle));
+    }
+    t.max_concurrent_uni_streams(256u32.into());
+    t.max_concurrent_bidi_streams(0u32.into());
+    t
+}
+
+impl FleetTls {
+    /// Loads `dir/ca.pem` and this identity's `dir/<stem>.pem` / `.key`.
+    pub fn load(dir: &Path, me: Identity) -> Result<Self, TlsError> {
+        install_crypto_provider();
+        let ca_path = dir.join("ca.pem");
+        let mut roots = rustls::RootCertStore::empty();
+        for c in certs_in(&ca_path)? {
+            roots
+                .add(c)
+                .map_err(|e| file_err(&ca_path, format!("not a CA certificate: {e}")))?;
+        }
+        let cert_path = dir.join(format!("{}.pem", me.file_stem()));
+        let key_path = dir.join(format!("{}.key", me.file_stem()));
+        let chain = certs_in(&cert_path)?;
+        let named = Identity::from_cert(&chain[0]).map_err(|e| file_err(&cert_path, e))?;
+        if named != me {
+            return Err(file_err(
+                &cert_path,
+                format!("certificate is for {named}, expected {me}"),
+            ));
+        }
+        let key = PrivateKeyDer::from_pem_file(&key_path)
+            .map_err(|e| file_err(&key_path, format!("cannot read the private key: {e}")))?;
+        Ok(Self {
+            me,
+            roots: Arc::new(roots),
+            chain,
+            key,
+        })
+    }
+
+    /// A server that requires a client certificate from the fleet CA.
+    pub fn server_config(&self) -> Result<quinn::ServerConfig, TlsError> {
+        install_crypto_provider();
+        let verifier = rustls::server::WebPkiClientVerifier::builder(self.roots.clone())
+            .build()
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        let mut tls = rustls::ServerConfig::builder()
+            .with_client_cert_verifier(verifier)
+            .with_single_cert(self.chain.clone(), self.key.clone_key())
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        tls.alpn_protocols = vec![ALPN.to_vec()];
+        let q = quinn::crypto::rustls::QuicServerConfig::try_from(tls)
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        let mut cfg = quinn::ServerConfig::with_crypto(Arc::new(q));
+        cfg.transport_config(Arc::new(transport_config()));
+        Ok(cfg)
+    }
+
+    /// A client that presents our certificate and trusts only the fleet CA.
+    pub fn client_config(&self) -> Result<quinn::ClientConfig, TlsError> {
+        install_crypto_provider();
+        let mut tls = rustls::ClientConfig::builder()
+            .with_root_certificates(self.roots.clone())
+            .with_client_auth_cert(self.chain.clone(), self.key.clone_key())
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        tls.alpn_protocols = vec![ALPN.to_vec()];
+        let q = quinn::crypto::rustls::QuicClientConfig::try_from(tls)
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        let mut cfg = quinn::ClientConfig::new(Arc::new(q));
+        cfg.transport_config(Arc::new(transport_config()));
+        Ok(cfg)
+    }
+}
+
+/// The identity of an authenticated peer.
+pub fn peer_identity(conn: &quinn::Connection) -> Result<Identity, String> {
+    let any = conn
+        .peer_identity()
+        .ok_or("peer presented no certificate")?;
+    let certs = any
+        .downcast::<Vec<CertificateDer<'static>>>()
+        .map_err(|_| "unexpected peer identity type")?;
+    let leaf = certs.first().ok_or("empty certificate chain")?;
+    Identity::from_cert(leaf)
+}
+
+/// Fleet CA and certificates (`a2uav-edge certs`).
+pub mod certs {
+    use std::path::{Path, PathBuf};
+
+    use rcgen::{
+        BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer,
+        KeyPair, KeyUsagePurpose, SanType,
+    };
+
+    use super::{Identity, TlsError, file_err};
+
+    fn write_private(path: &Path, text: &str) -> Result<(), TlsError> {
+        std::fs::write(path, text).map_err(|e| file_err(path, e))?;
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))
+                .map_err(|e| file_err(path, e))?;
+        }
+        Ok(())
+    }
+
+    fn validity(p: &mut CertificateParams, days: i64) {
+        let now = time::OffsetDateTime::now_utc();
+        if days >= 0 {
+            p.not_before = now - time::Duration::hours(1);
+            p.not_after = now + time::Duration::days(days);
+        } else {
+            // Already expired (for tests of the refusal).
+            p.not_before = now + time::Duration::days(days) - time::Duration::days(1);
+            p.not_after = now + time::Duration::days(days);
+        }
+    }
+
+    /// Writes a new fleet CA (`ca.pem`, `ca.key`) into `dir`; refuses to
+    /// overwrite an existing one.
+    pub fn init(dir: &Path, days: i64) -> Result<Vec<PathBuf>, TlsError> {
+        std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
+        let (cert_path, key_path) = (dir.join("ca.pem"), dir.join("ca.key"));
+        if cert_path.exists() {
+            return Err(file_err(
+                &cert_path,
+                "a fleet CA already exists here; remove it to start a new fleet",
+            ));
+        }
+        let key = KeyPair::generate().map_err(|e| TlsError::Config(e.to_string()))?;
+        let mut p = CertificateParams::default();
+        p.distinguished_name
+            .push(DnType::CommonName, "A2-UAV fleet CA");
+        p.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
+        p.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
+        validity(&mut p, days);
+        let cert = p
+            .self_signed(&key)
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        std::fs::write(&cert_path, cert.pem()).map_err(|e| file_err(&cert_path, e))?;
+        write_private(&key_path, &key.serialize_pem())?;
+        Ok(vec![cert_path, key_path])
+    }
+
+    /// Issues `dir/<stem>.pem` and `.key` for `who`, signed by the CA in `dir`,
+    /// valid for `days` (negative: already expired).
+    pub fn issue(dir: &Path, who: Identity, days: i64) -> Result<Vec<PathBuf>, TlsError> {
+        let (ca_cert, ca_key) = (dir.join("ca.pem"), dir.join("ca.key"));
+        let ca_pem = std::fs::read_to_string(&ca_cert)
+            .map_err(|e| file_err(&ca_cert, format!("{e} (run `a2uav-edge certs init` first)")))?;
+        let ca_key_pem = std::fs::read_to_string(&ca_key).map_err(|e| file_err(&ca_key, e))?;
+        let ca_kp = KeyPair::from_pem(&ca_key_pem).map_err(|e| file_err(&ca_key, e))?;
+        let issuer = Issuer::from_ca_cert_pem(&ca_pem, ca_kp).map_err(|e| file_err(&ca_cert, e))?;
+        let key = KeyPair::generate().map_err(|e| TlsError::Config(e.to_string()))?;
+        let mut p = CertificateParams::default();
+        p.distinguished_name
+            .push(DnType::CommonName, who.dns_name());
+        p.subject_alt_names =
+            vec![SanType::DnsName(who.dns_name().try_into().map_err(
+                |e: rcgen::Error| TlsError::Config(e.to_string()),
+            )?)];
+        // Every node is a server (its relay listener) and a client (its uplink).
+        p.extended_key_usages = vec![
+            ExtendedKeyUsagePurpose::ServerAuth,
+            ExtendedKeyUsagePurpose::ClientAuth,
+        ];
+        p.key_usages = vec![KeyUsagePurpose::DigitalSignature];
+        validity(&mut p, days);
+        let cert = p
+            .signed_by(&key, &issuer)
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        let (c, k) = (
+            dir.join(format!("{}.pem", who.file_stem())),
+            dir.join(format!("{}.key", who.file_stem())),
+        );
+        std::fs::write(&c, cert.pem()).map_err(|e| file_err(&c, e))?;
+        write_private(&k, &key.serialize_pem())?;
+        Ok(vec![c, k])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("a2uav-quic-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn identities_round_trip_through_names_and_certificates() {
+        for id in [Identity::Edge, Identity::Uav(7)] {
+            assert_eq!(Identity::from_dns_name(&id.dns_name()), Some(id));
+        }
+        assert_eq!(Identity::from_dns_name("uav-x.a2uav"), None);
+        assert_eq!(Identity::from_dns_name("example.com"), None);
+        let dir = scratch("ids");
+        certs::init(&dir, 30).unwrap();
+        certs::issue(&dir, Identity::Uav(12), 30).unwrap();
+        let tls = FleetTls::load(&dir, Identity::Uav(12)).unwrap();
+        assert_eq!(Identity::from_cert(&tls.chain[0]), Ok(Identity::Uav(12)));
+        assert!(tls.server_config().is_ok() && tls.client_config().is_ok());
+        // Loading someone else's identity from these files is refused.
+        std::fs::copy(dir.join("uav-12.pem"), dir.join("uav-13.pem")).unwrap();
+        std::fs::copy(dir.join("uav-12.key"), dir.join("uav-13.key")).unwrap();
+        let e = FleetTls::load(&dir, Identity::Uav(13))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("uav-13.pem") && e.contains("UAV 12"), "{e}");
+        // A second CA over the first is refused.
+        assert!(certs::init(&dir, 30).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn missing_files_name_the_path() {
+        let dir = scratch("missing");
+        let e = FleetTls::load(&dir, Identity::Edge)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ca.pem"), "{e}");
+        let e = certs::issue(&dir, Identity::Edge, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("certs init"), "{e}");
+    }
+}

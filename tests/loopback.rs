@@ -1,6 +1,7 @@
 //! The whole data plane on loopback: a real edge and four real agents (two
 //! relays, two watchers; a 2-hop tree), replaying the shared ImageNet sample
-//! for two scenarios at two compression levels.
+//! for two scenarios at two compression levels; once over TCP and once over
+//! QUIC with mutual TLS from a fleet CA.
 //!
 //! Asserts that every generated task is accounted for (delivered at the
 //! edge or dropped with a reason at some UAV), that the accuracy the edge
@@ -49,20 +50,49 @@ const WATCHERS: [Watcher; 2] = [
     },
 ];
 
-fn fleet_toml() -> String {
+fn fleet_toml(quic: bool) -> String {
     let mut s = String::from("deadline_ms = 1000\n[edge]\ndata_addr = \"127.0.0.1:1\"\n");
+    let transport = if quic {
+        s += "[quic]\ncerts = \"certs\"\n";
+        "transport = \"quic\"\n"
+    } else {
+        ""
+    };
     for relay in [1, 2] {
         s += &format!(
-            "[[uav]]\nid = {relay}\ndata_addr = \"127.0.0.1:0\"\nnext_hop = \"edge\"\nrole = \"relay\"\n"
+            "[[uav]]\nid = {relay}\ndata_addr = \"127.0.0.1:0\"\nnext_hop = \"edge\"\nrole = \"relay\"\n{transport}"
         );
     }
     for w in &WATCHERS {
         s += &format!(
-            "[[uav]]\nid = {}\ndata_addr = \"127.0.0.1:0\"\nnext_hop = {}\nrole = \"watch\"\ntarget = {}\nscenario = \"{}\"\nlevel = {}\n",
+            "[[uav]]\nid = {}\ndata_addr = \"127.0.0.1:0\"\nnext_hop = {}\nrole = \"watch\"\ntarget = {}\nscenario = \"{}\"\nlevel = {}\n{transport}",
             w.id, w.relay, w.target, w.scenario, w.level
         );
     }
     s
+}
+
+/// The fleet CA and a certificate per node, made by the real CLI.
+fn make_certs(dir: &TempDir) {
+    let certs = dir.path("certs");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(bin("a2uav-edge"))
+            .arg("certs")
+            .args(args)
+            .arg("--dir")
+            .arg(&certs)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    run(&["init"]);
+    for id in ["1", "2", "3", "4"] {
+        run(&["issue", id]);
+    }
 }
 
 /// Per-image (class index, correct?) of a scenario's images at `level`,
@@ -108,12 +138,31 @@ fn dropped_total(stats: &Value) -> u64 {
 
 #[test]
 fn two_hop_fleet_accounts_for_every_task() {
-    let dir = TempDir::new("loopback");
+    two_hop_fleet(false);
+}
+
+/// The same fleet and the same assertions, every hop over QUIC with mutual TLS.
+#[test]
+fn two_hop_fleet_over_quic_accounts_for_every_task() {
+    two_hop_fleet(true);
+}
+
+fn two_hop_fleet(quic: bool) {
+    let dir = TempDir::new(if quic { "loopback-quic" } else { "loopback" });
+    if quic {
+        make_certs(&dir);
+    }
     let fleet = dir.path("fleet.toml");
-    std::fs::write(&fleet, fleet_toml()).unwrap();
+    std::fs::write(&fleet, fleet_toml(quic)).unwrap();
     let fleet_arg = fleet.display().to_string();
 
     let (mut edge, edge_addr) = start_edge(&dir, &["--fleet", &fleet_arg, "--max-batch", "8"]);
+    if quic {
+        assert_eq!(
+            edge.wait_event("listening", Duration::from_secs(1))["quic"],
+            true
+        );
+    }
 
     let agent = bin("a2uav-agent");
     let common = |id: u32, upstream: &str| -> Vec<String> {
@@ -212,6 +261,16 @@ fn two_hop_fleet_accounts_for_every_task() {
         "delivered {delivered} + dropped {dropped} != generated {generated}; stats {stats:?}"
     );
     assert_eq!(report["bad_connections"], 0);
+    if quic {
+        for (d, s) in watchers.iter().chain(relays.iter()).zip(&stats) {
+            assert!(
+                d.log_text().contains("QUIC connected to next hop"),
+                "{}",
+                d.name
+            );
+            assert!(s["sent"].as_u64().unwrap() > 0, "{}: {s}", d.name);
+        }
+    }
     // Relays forwarded what they received.
     for s in &stats[2..] {
         assert_eq!(

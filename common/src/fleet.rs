@@ -25,6 +25,9 @@ pub struct Fleet {
     /// The MAVLink control plane; without it the routing above is static.
     #[serde(default)]
     pub mavlink: Option<MavlinkSection>,
+    /// QUIC with mutual TLS; without it every link is TCP.
+    #[serde(default)]
+    pub quic: Option<QuicSection>,
     #[serde(rename = "uav")]
     pub uavs: Vec<UavEntry>,
 }
@@ -47,6 +50,26 @@ pub struct MavlinkSection {
     /// passphrase; relative to the fleet file). Unset: unsigned.
     #[serde(default)]
     pub signing_key_file: Option<std::path::PathBuf>,
+}
+
+/// `[quic]`: where the fleet's certificates are.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct QuicSection {
+    /// Folder with `ca.pem` and each node's `edge|uav-N.pem/.key`
+    /// (relative to the fleet file; written by `a2uav-edge certs`).
+    pub certs: std::path::PathBuf,
+}
+
+/// How a UAV's tasks travel to its next hop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Transport {
+    /// One TCP connection, frames back to back (the paper's testbed).
+    #[default]
+    Tcp,
+    /// One QUIC connection, one stream per task, expired streams reset.
+    Quic,
 }
 
 /// PX4 SITL's default home (Zürich), a common choice for loopback tests.
@@ -119,6 +142,9 @@ pub struct UavEntry {
     pub scenario: Option<String>,
     #[serde(default)]
     pub level: Option<CompressionLevel>,
+    /// Transport of this UAV's uplink (`tcp` or `quic`).
+    #[serde(default)]
+    pub transport: Transport,
 }
 
 impl Fleet {
@@ -174,6 +200,19 @@ impl Validate for Fleet {
                 return Err(FieldError::new(
                     "uav.id",
                     format!("UAV id {} is not a MAVLink system id (1..=255)", u.id),
+                ));
+            }
+        }
+        if self.quic.is_none() {
+            if let Some((i, _)) = self
+                .uavs
+                .iter()
+                .enumerate()
+                .find(|(_, u)| u.transport == Transport::Quic)
+            {
+                return Err(FieldError::new(
+                    format!("uav[{i}].transport"),
+                    "`quic` needs a [quic] section with `certs = \"DIR\"`",
                 ));
             }
         }

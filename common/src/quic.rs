@@ -17,10 +17,17 @@
 //! `ca.pem` (+ `ca.key`, kept on the edge), `edge.pem`/`edge.key`,
 //! `uav-N.pem`/`uav-N.key`.
 
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Once};
+use std::sync::{Arc, Once, PoisonError, RwLock};
 use std::time::Duration;
+
+use tokio::sync::mpsc;
+use tracing::{debug, info, warn};
+
+use crate::fleet::NextHop;
+use crate::uav_to_edge::{Limits, check, peek_route};
 
 use rustls::pki_types::pem::PemObject;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};
@@ -244,6 +251,186 @@ pub fn peer_identity(conn: &quinn::Connection) -> Result<Identity, String> {
     Identity::from_cert(leaf)
 }
 
+/// Which hop may send frames of which origin UAV.
+///
+/// A frame from the peer whose certificate says UAV X is accepted if its
+/// origin is X, or if the routing tree this node knows sends the origin's
+/// tasks through X. The edge knows the whole tree (the fleet file, then
+/// each plan it pushes); an agent taking plans over MAVLink does not know
+/// the other UAVs' next hops, so it accepts relayed frames of any fleet
+/// member from an authenticated UAV and leaves the full check to the edge.
+#[derive(Clone, Debug, Default)]
+pub struct Routes(Arc<RwLock<RouteKnowledge>>);
+
+#[derive(Clone, Debug, Default)]
+enum RouteKnowledge {
+    /// Every UAV's next hop.
+    Tree(BTreeMap<u32, NextHop>),
+    /// Only who belongs to the fleet.
+    #[default]
+    Members,
+    MembersOf(std::collections::BTreeSet<u32>),
+}
+
+impl Routes {
+    /// The fleet file's static tree.
+    pub fn tree(hops: impl IntoIterator<Item = (u32, NextHop)>) -> Self {
+        Self(Arc::new(RwLock::new(RouteKnowledge::Tree(
+            hops.into_iter().collect(),
+        ))))
+    }
+
+    /// Only membership is known.
+    pub fn members(ids: impl IntoIterator<Item = u32>) -> Self {
+        Self(Arc::new(RwLock::new(RouteKnowledge::MembersOf(
+            ids.into_iter().collect(),
+        ))))
+    }
+
+    /// A new plan's tree replaces what was known.
+    pub fn replace(&self, hops: impl IntoIterator<Item = (u32, NextHop)>) {
+        *self.0.write().unwrap_or_else(PoisonError::into_inner) =
+            RouteKnowledge::Tree(hops.into_iter().collect());
+    }
+
+    pub fn allows(&self, peer: u32, origin: u32) -> bool {
+        if peer == origin {
+            return true;
+        }
+        match &*self.0.read().unwrap_or_else(PoisonError::into_inner) {
+            RouteKnowledge::Members => true,
+            RouteKnowledge::MembersOf(m) => m.contains(&origin),
+            RouteKnowledge::Tree(t) => {
+                let mut at = origin;
+                for _ in 0..=t.len() {
+                    match t.get(&at) {
+                        Some(NextHop::Uav(p)) if *p == peer => return true,
+                        Some(NextHop::Uav(p)) => at = *p,
+                        _ => return false,
+                    }
+                }
+                false
+            }
+        }
+    }
+}
+
+/// A frame that arrived whole on one QUIC stream and passed the checks.
+#[derive(Debug)]
+pub struct QuicFrame {
+    pub frame: Vec<u8>,
+    pub origin: u32,
+    pub task_id: u64,
+    pub created_us: u64,
+    pub peer: Identity,
+}
+
+/// Something a peer did wrong (counted by the caller, logged here).
+pub type OnRefused = Arc<dyn Fn() + Send + Sync>;
+
+/// Serves one incoming connection until it closes: the handshake (the
+/// certificate chain was checked by rustls against the fleet CA), the
+/// peer's UAV id, then one task frame per unidirectional stream. A stream
+/// that is too long is stopped, one that ends mid-frame or holds a
+/// malformed frame is dropped, one from a hop not allowed to carry its
+/// origin is refused: each logged with the reason, the other streams of the
+/// connection unaffected.
+pub async fn receive(
+    incoming: quinn::Incoming,
+    limits: Limits,
+    routes: Routes,
+    out: mpsc::Sender<QuicFrame>,
+    refused: OnRefused,
+) {
+    let remote = incoming.remote_address();
+    let conn = match incoming.await {
+        Ok(c) => c,
+        Err(e) => {
+            warn!(%remote, error = %e, "QUIC handshake refused");
+            refused();
+            return;
+        }
+    };
+    let peer = match peer_identity(&conn) {
+        Ok(Identity::Uav(n)) => n,
+        Ok(Identity::Edge) | Err(_) => {
+            warn!(%remote, "QUIC peer is not a UAV of the fleet; closing");
+            conn.close(STOP_REFUSED.into(), b"not a fleet UAV");
+            refused();
+            return;
+        }
+    };
+    info!(%remote, uav = peer, "QUIC child connected");
+    // A frame is the header (≤ 64 KiB with the scenario name) plus the payload.
+    let max = limits.max_payload + limits.max_scenario + 4096;
+    loop {
+        let mut stream = match conn.accept_uni().await {
+            Ok(s) => s,
+            Err(e) => {
+                info!(%remote, uav = peer, reason = %e, "QUIC child disconnected");
+                return;
+            }
+        };
+        let (out, routes, refused) = (out.clone(), routes.clone(), refused.clone());
+        tokio::spawn(async move {
+            let buf = match stream.read_to_end(max).await {
+                Ok(b) => b,
+                Err(quinn::ReadToEndError::TooLong) => {
+                    warn!(
+                        uav = peer,
+                        max, "task stream longer than the frame limit; stopped"
+                    );
+                    let _ = stream.stop(STOP_REFUSED.into());
+                    refused();
+                    return;
+                }
+                Err(e) => {
+                    // Reset by the sender (an expired task) or connection lost.
+                    debug!(uav = peer, reason = %e, "task stream ended early");
+                    return;
+                }
+            };
+            match check(&buf, &limits) {
+                Ok(n) if n == buf.len() => {}
+                Ok(_) => {
+                    warn!(
+                        uav = peer,
+                        bytes = buf.len(),
+                        "trailing bytes after the frame; refused"
+                    );
+                    refused();
+                    return;
+                }
+                Err(e) => {
+                    warn!(uav = peer, bytes = buf.len(), error = %e, "malformed or truncated task frame; refused");
+                    refused();
+                    return;
+                }
+            }
+            let Some((origin, task_id, created_us)) = peek_route(&buf) else {
+                return;
+            };
+            if !routes.allows(peer, origin) {
+                warn!(
+                    uav = peer,
+                    origin, "frame's origin does not route through this peer; refused"
+                );
+                refused();
+                return;
+            }
+            let _ = out
+                .send(QuicFrame {
+                    frame: buf,
+                    origin,
+                    task_id,
+                    created_us,
+                    peer: Identity::Uav(peer),
+                })
+                .await;
+        });
+    }
+}
+
 /// Fleet CA and certificates (`a2uav-edge certs`).
 pub mod certs {
     use std::path::{Path, PathBuf};
@@ -374,6 +561,27 @@ mod tests {
         // A second CA over the first is refused.
         assert!(certs::init(&dir, 30).is_err());
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn routes_allow_own_frames_and_frames_of_the_subtree() {
+        // 5 -> 3 -> 1 -> edge, 4 -> 2 -> edge
+        let r = Routes::tree([
+            (1, NextHop::Edge),
+            (2, NextHop::Edge),
+            (3, NextHop::Uav(1)),
+            (4, NextHop::Uav(2)),
+            (5, NextHop::Uav(3)),
+        ]);
+        assert!(r.allows(4, 4));
+        assert!(r.allows(1, 5) && r.allows(3, 5) && r.allows(2, 4));
+        assert!(!r.allows(2, 5), "5 does not route through 2");
+        assert!(!r.allows(5, 3), "a child cannot speak for its parent");
+        assert!(!r.allows(1, 99), "unknown origin");
+        r.replace([(5, NextHop::Uav(2)), (2, NextHop::Edge)]);
+        assert!(r.allows(2, 5) && !r.allows(1, 5));
+        let m = Routes::members([1, 2, 3]);
+        assert!(m.allows(1, 3) && !m.allows(1, 9));
     }
 
     #[test]

@@ -89,6 +89,8 @@ fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
             report: None,
             drain: Duration::from_secs(5),
             clocks: Default::default(),
+            tls: None,
+            routes: Default::default(),
         };
         let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
         let (_req_tx, req_rx) = tokio::sync::mpsc::channel(1);

@@ -6,6 +6,7 @@ use std::time::Duration;
 use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml};
 use a2uav_common::deadline::DeadlineMode;
 use a2uav_common::fleet::Fleet;
+use a2uav_common::quic::{FleetTls, Identity, Routes};
 use a2uav_common::uav_to_edge::Limits;
 use clap::Args;
 use serde::Deserialize;
@@ -133,15 +134,39 @@ pub struct ServeConfig {
     pub drain: Duration,
     /// UAV clock offsets from TIMESYNC (empty without a control plane).
     pub clocks: crate::control::ClockOffsets,
+    /// The edge's certificate and the fleet CA: also serve QUIC (same port, UDP).
+    pub tls: Option<FleetTls>,
+    /// Which hop may carry which origin's frames (QUIC peers are authenticated).
+    pub routes: Routes,
 }
 
 impl ServeConfig {
     pub fn resolve(s: ServeSettings, default_model: PathBuf) -> Result<Self, anyhow::Error> {
         s.validate()
             .map_err(|e| anyhow::anyhow!("`--{}`: {}", e.field.replace('_', "-"), e.message))?;
-        let fleet_deadline = match &s.fleet {
-            Some(p) => Some(load_toml::<Fleet>(p)?.deadline_ms),
+        let fleet: Option<Fleet> = match &s.fleet {
+            Some(p) => Some(load_toml::<Fleet>(p)?),
             None => None,
+        };
+        let fleet_deadline = fleet.as_ref().map(|f| f.deadline_ms);
+        let (tls, routes) = match (&fleet, &s.fleet) {
+            (Some(f), Some(path)) => {
+                let tls = match &f.quic {
+                    Some(q) => {
+                        let dir = if q.certs.is_relative() {
+                            path.parent().unwrap_or(Path::new(".")).join(&q.certs)
+                        } else {
+                            q.certs.clone()
+                        };
+                        Some(FleetTls::load(&dir, Identity::Edge).map_err(|e| {
+                            anyhow::anyhow!("{}: [quic] certs: {e}", path.display())
+                        })?)
+                    }
+                    None => None,
+                };
+                (tls, Routes::tree(f.uavs.iter().map(|u| (u.id, u.next_hop))))
+            }
+            _ => (None, Routes::default()),
         };
         let deadline_ms = s.deadline_ms.or(fleet_deadline).ok_or_else(|| {
             anyhow::anyhow!(
@@ -164,6 +189,8 @@ impl ServeConfig {
             report: s.report,
             drain: Duration::from_millis(s.drain_timeout_ms.unwrap_or(2000)),
             clocks: crate::control::ClockOffsets::default(),
+            tls,
+            routes,
         })
     }
 }

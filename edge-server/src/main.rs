@@ -43,6 +43,11 @@ enum Command {
     Plan(PlanArgs),
     /// Upload a saved plan (from `plan`) to the fleet over MAVLink and exit.
     Push(PushArgs),
+    /// Fleet CA and certificates for QUIC with mutual TLS.
+    Certs {
+        #[command(subcommand)]
+        command: CertsCommand,
+    },
     /// Check an edge TOML and its model (loads the model) and exit.
     Validate {
         #[arg(long, short)]
@@ -50,6 +55,54 @@ enum Command {
         #[command(flatten)]
         settings: ServeSettings,
     },
+}
+
+#[derive(Subcommand, Debug)]
+enum CertsCommand {
+    /// Create the fleet CA (ca.pem, ca.key) and the edge's certificate in DIR.
+    Init {
+        #[arg(long, default_value = "certs")]
+        dir: PathBuf,
+        /// Validity in days.
+        #[arg(long, default_value_t = 825)]
+        days: i64,
+    },
+    /// Issue uav-N.pem/.key (or edge.pem/.key with `edge`) signed by the CA in DIR.
+    Issue {
+        /// A UAV id, or `edge`.
+        who: String,
+        #[arg(long, default_value = "certs")]
+        dir: PathBuf,
+        /// Validity in days (negative: already expired, for testing refusals).
+        #[arg(long, default_value_t = 825, allow_hyphen_values = true)]
+        days: i64,
+    },
+}
+
+fn certs_command(c: CertsCommand) -> anyhow::Result<()> {
+    use a2uav_common::quic::{Identity, certs};
+    let written = match c {
+        CertsCommand::Init { dir, days } => {
+            anyhow::ensure!(days > 0, "--days: expected a positive number of days");
+            let mut w = certs::init(&dir, days)?;
+            w.extend(certs::issue(&dir, Identity::Edge, days)?);
+            w
+        }
+        CertsCommand::Issue { who, dir, days } => {
+            let id = match who.as_str() {
+                "edge" => Identity::Edge,
+                n => Identity::Uav(
+                    n.parse()
+                        .map_err(|_| anyhow::anyhow!("expected a UAV id or `edge`, got {n:?}"))?,
+                ),
+            };
+            certs::issue(&dir, id, days)?
+        }
+    };
+    for p in written {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
 }
 
 #[derive(clap::Args, Debug)]
@@ -797,6 +850,7 @@ fn main() -> ExitCode {
             Command::Q { command } => q_command(command),
             Command::Plan(a) => plan_command(a),
             Command::Push(a) => push_command(a),
+            Command::Certs { command } => certs_command(command),
             Command::Validate { config, settings } => {
                 let cfg = serve_config(config.as_ref(), settings)?;
                 let clf = a2uav_edge::classifier::Classifier::load(&cfg.model, 1)?;

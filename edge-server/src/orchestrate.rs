@@ -177,6 +177,7 @@ pub async fn run(
 ) -> Result<Report, OrchestrateError> {
     let clocks = ClockOffsets::default();
     cfg.clocks = clocks.clone();
+    let routes = cfg.routes.clone();
     let ctl = Running::start(&m.endpoint, m.key.as_ref(), m.home, clocks).await?;
     let fleet_state = ctl.fleet.clone();
 
@@ -246,6 +247,8 @@ pub async fn run(
         info!(planner = %f.planner, expected_per_s = f.expected_accomplished_per_s, "plan ready; pushing missions");
         let missions = missions(&f, m.home, m.altitude_m).map_err(OrchestrateError::Plan)?;
         let results = ctl.push(missions).await?;
+        // QUIC peers are now checked against the pushed tree.
+        routes.replace(f.uavs.iter().filter_map(|u| u.next_hop.map(|h| (u.id, h))));
         let failed: Vec<u8> = results
             .iter()
             .filter(|r| r.1.is_err())

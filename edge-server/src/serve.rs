@@ -26,6 +26,7 @@ use crate::classifier::{Classifier, ClassifierError};
 use crate::config::ServeConfig;
 use crate::control::ClockOffsets;
 use crate::report::{Accounting, Outcome, Report};
+use a2uav_common::quic::{OnRefused, QuicFrame, receive};
 
 /// A task waiting for inference.
 #[derive(Debug)]
@@ -105,7 +106,37 @@ pub async fn run(
         addr: cfg.listen.clone(),
         source,
     })?;
-    emit("listening", json!({ "data_addr": local.to_string() }));
+    // With a fleet CA, QUIC on the same port (UDP) feeds the same workers.
+    let quic = match &cfg.tls {
+        Some(tls) => {
+            let server = tls.server_config().map_err(|e| ServeError::Bind {
+                addr: format!("{local} (QUIC)"),
+                source: std::io::Error::other(e.to_string()),
+            })?;
+            let ep = quinn::Endpoint::server(server, local).map_err(|source| ServeError::Bind {
+                addr: format!("{local} (UDP, QUIC)"),
+                source,
+            })?;
+            Some(ep)
+        }
+        None => None,
+    };
+    let (qframes_tx, qframes_rx) = mpsc::channel::<QuicFrame>(64);
+    let quic_jobs = tokio::spawn(quic_frames(
+        qframes_rx,
+        cfg.limits,
+        cfg.clocks.clone(),
+        job_tx.clone(),
+        accounting.clone(),
+    ));
+    let refused: OnRefused = {
+        let acc = accounting.clone();
+        Arc::new(move || lock(&acc).bad_connection())
+    };
+    emit(
+        "listening",
+        json!({ "data_addr": local.to_string(), "quic": quic.is_some() }),
+    );
     info!(listen = %local, model = %cfg.model.display(), workers = cfg.workers, "edge ready");
     a2uav_common::daemon::notify_ready();
 
@@ -121,6 +152,9 @@ pub async fn run(
                 }
                 Err(e) => warn!(error = %e, "accept failed"),
             },
+            Some(incoming) = accept_quic(quic.as_ref()) => {
+                conns.spawn(receive(incoming, cfg.limits, cfg.routes.clone(), qframes_tx.clone(), refused.clone()));
+            }
             Some(()) = report_requests.recv() => {
                 let r = lock(&accounting).report();
                 eprint!("{}", r.table());
@@ -132,12 +166,24 @@ pub async fn run(
     }
     a2uav_common::daemon::notify_stopping();
     drop(listener);
+    if let Some(ep) = &quic {
+        // No new connections; streams in flight may still finish.
+        ep.set_server_config(None);
+    }
     // Let open connections finish the frames in flight, then close them.
     let drain = async { while conns.join_next().await.is_some() {} };
     if tokio::time::timeout(cfg.drain, drain).await.is_err() {
         let _ = stop_tx.send(true);
+        if let Some(ep) = &quic {
+            ep.close(0u32.into(), b"shutting down");
+        }
         while conns.join_next().await.is_some() {}
     }
+    drop(qframes_tx);
+    if let Some(ep) = &quic {
+        ep.close(0u32.into(), b"shutting down");
+    }
+    let _ = quic_jobs.await;
     drop(job_tx);
     // Workers finish every queued job, then see the closed queue and exit.
     tokio::task::spawn_blocking(move || {
@@ -158,6 +204,44 @@ fn write_report(path: Option<&PathBuf>, report: &Report) {
     let tmp = path.with_extension("json.tmp");
     if let Err(e) = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path)) {
         warn!(path = %path.display(), error = %e, "cannot write report");
+    }
+}
+
+async fn accept_quic(ep: Option<&quinn::Endpoint>) -> Option<quinn::Incoming> {
+    match ep {
+        Some(e) => e.accept().await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Frames that came over QUIC (checked by `quic::receive`) become jobs.
+async fn quic_frames(
+    mut frames: mpsc::Receiver<QuicFrame>,
+    limits: Limits,
+    clocks: ClockOffsets,
+    jobs: mpsc::Sender<Job>,
+    accounting: SharedAccounting,
+) {
+    while let Some(f) = frames.recv().await {
+        let arrival_us = now_us();
+        match decode(&f.frame, &limits) {
+            Ok(mut task) => {
+                task.header.created_us =
+                    clocks.to_edge_us(task.header.origin_uav, task.header.created_us);
+                let job = Job {
+                    header: task.header,
+                    payload: task.payload,
+                    arrival_us,
+                };
+                if jobs.send(job).await.is_err() {
+                    return;
+                }
+            }
+            Err(e) => {
+                warn!(peer = %f.peer, error = %e, "undecodable QUIC frame");
+                lock(&accounting).bad_connection();
+            }
+        }
     }
 }
 

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use a2uav_agent::relay;
 use a2uav_agent::stats::StatsHandle;
-use a2uav_agent::uplink::{self, UplinkConfig};
+use a2uav_agent::uplink::{self, UplinkConfig, Upstream};
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
 use a2uav_common::connection::FrameReader;
@@ -60,7 +60,10 @@ async fn start_relay(upstream: String) -> String {
         flush: Duration::from_secs(1),
     };
     // The next hop never changes here; a dropped sender means "keep it".
-    let (_, up_rx) = watch::channel(upstream);
+    let (_, up_rx) = watch::channel(Upstream {
+        addr: upstream,
+        hop: a2uav_common::fleet::NextHop::Edge,
+    });
     tokio::spawn(uplink::run(cfg, up_rx, rx, stop_rx.clone(), stats.clone()));
     tokio::spawn(relay::accept(
         listener,

@@ -8,10 +8,13 @@ use std::time::Duration;
 use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml};
 use std::collections::BTreeMap;
 
-use a2uav_common::fleet::{DEFAULT_HOME, Fleet, MavlinkSection, NextHop, Role, UavEntry};
+use a2uav_common::fleet::{
+    DEFAULT_HOME, Fleet, MavlinkSection, NextHop, Role, Transport, UavEntry,
+};
 use a2uav_common::mavlink_link::{Endpoint, SigningKey};
 use a2uav_common::mission::Mission;
 use a2uav_common::mission_items::Home;
+use a2uav_common::quic::{FleetTls, Identity};
 
 use crate::control::ControlConfig;
 use crate::flight::EnergyModel;
@@ -86,6 +89,17 @@ pub struct AgentSettings {
     /// unsynchronised companion computer looks like to the edge).
     #[arg(long, allow_hyphen_values = true)]
     pub clock_skew_ms: Option<i64>,
+    /// Uplink transport, overriding the fleet entry's `transport` (`tcp` or `quic`).
+    #[arg(long, value_parser = parse_transport)]
+    pub transport: Option<Transport>,
+}
+
+fn parse_transport(s: &str) -> Result<Transport, String> {
+    match s {
+        "tcp" => Ok(Transport::Tcp),
+        "quic" => Ok(Transport::Quic),
+        _ => Err(format!("expected `tcp` or `quic`, got {s:?}")),
+    }
 }
 
 impl Validate for AgentSettings {
@@ -180,6 +194,7 @@ impl AgentSettings {
             speed: self.speed.or(file.speed),
             mission: self.mission.or(file.mission),
             clock_skew_ms: self.clock_skew_ms.or(file.clock_skew_ms),
+            transport: self.transport.or(file.transport),
         }
     }
 }
@@ -218,6 +233,11 @@ pub struct AgentConfig {
     /// Target id → scenario, for replaying the right images.
     pub target_scenarios: BTreeMap<u32, String>,
     pub clock_skew_ms: i64,
+    /// The next hop the fleet file (or --upstream) implies, for QUIC's server name.
+    pub upstream_hop: NextHop,
+    pub transport: Transport,
+    /// This UAV's certificate and the fleet CA, when the fleet has `[quic]`.
+    pub tls: Option<FleetTls>,
 }
 
 /// A configuration that cannot run.
@@ -270,6 +290,27 @@ impl AgentConfig {
             .flat_map(|m| m.targets.iter().map(|t| (t.id, t.scenario.clone())))
             .collect();
         let control = control_config(&s, &fleet, &fleet_path, id, mission.as_ref())?;
+        let transport = s.transport.unwrap_or(entry.transport);
+        let tls = match &fleet.quic {
+            Some(q) => {
+                let dir = if q.certs.is_relative() {
+                    fleet_path.parent().unwrap_or(Path::new(".")).join(&q.certs)
+                } else {
+                    q.certs.clone()
+                };
+                Some(
+                    FleetTls::load(&dir, Identity::Uav(id))
+                        .map_err(|e| AgentConfigError::Missing(format!("[quic] certs: {e}")))?,
+                )
+            }
+            None if transport == Transport::Quic => {
+                return Err(AgentConfigError::Missing(format!(
+                    "{}: `--transport quic` needs a [quic] section with `certs = \"DIR\"`",
+                    fleet_path.display()
+                )));
+            }
+            None => None,
+        };
         let source = match &s.dataset {
             Some(folder) if entry.role == Role::Watch || control.is_some() => SourceSpec::Dataset {
                 folder: folder.clone(),
@@ -303,6 +344,9 @@ impl AgentConfig {
             control,
             target_scenarios,
             clock_skew_ms: s.clock_skew_ms.unwrap_or(0),
+            upstream_hop: entry.next_hop,
+            transport,
+            tls,
             entry,
             fleet,
         })

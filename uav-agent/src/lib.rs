@@ -19,3 +19,4 @@ pub mod run;
 pub mod source;
 pub mod stats;
 pub mod uplink;
+pub mod uplink_quic;

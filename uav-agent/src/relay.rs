@@ -8,6 +8,9 @@
 use std::net::SocketAddr;
 
 use a2uav_common::connection::FrameReader;
+use std::sync::Arc;
+
+use a2uav_common::quic::{OnRefused, QuicFrame, Routes, receive};
 use a2uav_common::uav_to_edge::{Limits, peek_route};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, watch};
@@ -41,6 +44,55 @@ pub async fn accept(
         // Reap finished readers so the set does not grow with churn.
         while readers.try_join_next().is_some() {}
     }
+    readers
+}
+
+/// Accepts QUIC children until `stop` is raised: each authenticated UAV's
+/// streams become frames for the uplink (see [`a2uav_common::quic::receive`]).
+pub async fn accept_quic(
+    endpoint: quinn::Endpoint,
+    tx: mpsc::Sender<QueuedTask>,
+    limits: Limits,
+    routes: Routes,
+    mut stop: watch::Receiver<bool>,
+    stats: StatsHandle,
+) -> JoinSet<()> {
+    let mut readers = JoinSet::new();
+    let (frames_tx, mut frames_rx) = mpsc::channel::<QuicFrame>(64);
+    let refused: OnRefused = {
+        let stats = stats.clone();
+        Arc::new(move || stats.update(|s| s.bad_child_connections += 1))
+    };
+    {
+        let stats = stats.clone();
+        let ep = endpoint.clone();
+        readers.spawn(async move {
+            // Holds the endpoint open while children drain after `stop`.
+            let _ep = ep;
+            while let Some(f) = frames_rx.recv().await {
+                debug!(origin = f.origin, task_id = f.task_id, "relaying (QUIC)");
+                stats.update(|s| s.relayed_in += 1);
+                let t = QueuedTask {
+                    frame: f.frame,
+                    created_us: f.created_us,
+                };
+                if tx.send(t).await.is_err() {
+                    stats.drop_task(crate::stats::DropReason::Shutdown);
+                }
+            }
+        });
+    }
+    loop {
+        tokio::select! {
+            Some(incoming) = endpoint.accept() => {
+                readers.spawn(receive(incoming, limits, routes.clone(), frames_tx.clone(), refused.clone()));
+            }
+            _ = stop.changed() => break,
+        }
+        while readers.try_join_next().is_some() {}
+    }
+    // No new children; those connected may drain until the readers stop.
+    endpoint.set_server_config(None);
     readers
 }
 

@@ -25,8 +25,11 @@ use crate::generator::{self, GeneratorConfig, Watching};
 use crate::relay;
 use crate::source::{DatasetSource, FrameSource, TestPattern};
 use crate::stats::{AgentStats, StatsHandle};
-use crate::uplink::{self, UplinkConfig};
+use crate::uplink::{self, UplinkConfig, Upstream};
+use crate::uplink_quic;
 use a2uav_common::events::emit;
+use a2uav_common::fleet::Transport;
+use a2uav_common::quic::Routes;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -99,7 +102,7 @@ fn address_of(cfg: &AgentConfig, hop: NextHop) -> Option<String> {
 async fn follow_plans(
     cfg: Arc<AgentConfig>,
     mut applied: watch::Receiver<Option<Applied>>,
-    upstream: watch::Sender<String>,
+    upstream: watch::Sender<Upstream>,
     watching: watch::Sender<Option<Watching>>,
 ) {
     while applied.changed().await.is_ok() {
@@ -114,9 +117,13 @@ async fn follow_plans(
         };
         match address_of(&cfg, a.next_hop) {
             Some(addr) => {
+                let next = Upstream {
+                    addr,
+                    hop: a.next_hop,
+                };
                 upstream.send_if_modified(|u| {
-                    let changed = *u != addr;
-                    u.clone_from(&addr);
+                    let changed = *u != next;
+                    *u = next.clone();
                     changed
                 });
             }
@@ -167,20 +174,28 @@ pub async fn run(
         open_source(&cfg, &scenario_of(&cfg, cfg.entry.target))?;
     }
     let (watch_tx, watch_rx) = watch::channel(static_watch);
-    let (up_tx, up_rx) = watch::channel(cfg.upstream.clone());
+    let (up_tx, up_rx) = watch::channel(Upstream {
+        addr: cfg.upstream.clone(),
+        hop: cfg.upstream_hop,
+    });
     let stats = StatsHandle::default();
     let (tx, rx) = mpsc::channel(cfg.queue);
     let (stop_tx, stop_rx) = watch::channel(false);
-    let uplink = tokio::spawn(uplink::run(
-        UplinkConfig {
-            deadline_us: cfg.deadline_us,
-            flush: cfg.flush,
-        },
-        up_rx,
-        rx,
-        stop_rx.clone(),
-        stats.clone(),
-    ));
+    let ucfg = UplinkConfig {
+        deadline_us: cfg.deadline_us,
+        flush: cfg.flush,
+    };
+    let uplink = match (cfg.transport, &cfg.tls) {
+        (Transport::Quic, Some(tls)) => tokio::spawn(uplink_quic::run(
+            ucfg,
+            tls.clone(),
+            up_rx,
+            rx,
+            stop_rx.clone(),
+            stats.clone(),
+        )),
+        _ => tokio::spawn(uplink::run(ucfg, up_rx, rx, stop_rx.clone(), stats.clone())),
+    };
     let relay = tokio::spawn(relay::accept(
         listener,
         tx.clone(),
@@ -188,6 +203,32 @@ pub async fn run(
         stop_rx.clone(),
         stats.clone(),
     ));
+    // With a fleet CA the relay also takes QUIC children, on the same port (UDP).
+    let relay_quic = match &cfg.tls {
+        Some(tls) => {
+            let server = tls
+                .server_config()
+                .map_err(|e| RunError::Source(e.to_string()))?;
+            let ep = quinn::Endpoint::server(server, local).map_err(|source| RunError::Bind {
+                addr: format!("{local} (UDP, QUIC)"),
+                source,
+            })?;
+            let routes = if cfg.control.is_some() {
+                Routes::members(cfg.fleet.uavs.iter().map(|u| u.id))
+            } else {
+                Routes::tree(cfg.fleet.uavs.iter().map(|u| (u.id, u.next_hop)))
+            };
+            Some(tokio::spawn(relay::accept_quic(
+                ep,
+                tx.clone(),
+                cfg.limits,
+                routes,
+                stop_rx.clone(),
+                stats.clone(),
+            )))
+        }
+        None => None,
+    };
     let control = cfg.control.clone().map(|cc| {
         let (applied_tx, applied_rx) = watch::channel(None);
         tokio::spawn(follow_plans(cfg.clone(), applied_rx, up_tx, watch_tx));
@@ -244,6 +285,11 @@ pub async fn run(
         let _ = c.await;
     }
     let mut readers = relay.await.unwrap_or_default();
+    if let Some(q) = relay_quic {
+        if let Ok(mut more) = q.await {
+            readers.spawn(async move { while more.join_next().await.is_some() {} });
+        }
+    }
     // Children may still be draining their sockets; the uplink bounds the
     // flush, then the readers are stopped.
     let _ = uplink.await;

@@ -15,6 +15,9 @@ use serde::Serialize;
 pub enum DropReason {
     /// Its deadline Δ had passed before it could be sent upstream.
     Expired,
+    /// QUIC only: sent, but its deadline passed before the next hop had it
+    /// all; the stream was reset.
+    ExpiredInFlight,
     /// Still queued when the shutdown flush time ran out.
     Shutdown,
     /// The JPEG encoder failed on the frame.

@@ -10,6 +10,7 @@
 use std::time::Duration;
 
 use a2uav_common::deadline::on_time;
+use a2uav_common::fleet::NextHop;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 use tokio::sync::{mpsc, watch};
@@ -58,6 +59,14 @@ impl Default for Backoff {
     }
 }
 
+/// Where the uplink sends: the next hop's address and who it is (QUIC
+/// checks the certificate against it).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Upstream {
+    pub addr: String,
+    pub hop: NextHop,
+}
+
 #[derive(Debug, Clone)]
 pub struct UplinkConfig {
     pub deadline_us: u64,
@@ -72,13 +81,13 @@ pub struct UplinkConfig {
 /// counted as dropped for shutdown.
 pub async fn run(
     cfg: UplinkConfig,
-    mut upstream: watch::Receiver<String>,
+    mut upstream: watch::Receiver<Upstream>,
     mut rx: mpsc::Receiver<QueuedTask>,
     mut stop: watch::Receiver<bool>,
     stats: StatsHandle,
 ) {
     let mut conn: Option<TcpStream> = None;
-    let mut target = upstream.borrow_and_update().clone();
+    let mut target = upstream.borrow_and_update().addr.clone();
     let mut backoff = Backoff::new();
     // Far future until shutdown starts.
     let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
@@ -94,7 +103,7 @@ pub async fn run(
             () = sleep_until(hard_stop) => break 'tasks,
         };
         if upstream.has_changed().unwrap_or(false) {
-            let next = upstream.borrow_and_update().clone();
+            let next = upstream.borrow_and_update().addr.clone();
             if next != target {
                 info!(from = %target, to = %next, "next hop changed");
                 if let Some(mut s) = conn.take() {

@@ -334,7 +334,8 @@ pub type OnRefused = Arc<dyn Fn() + Send + Sync>;
 /// that is too long is stopped, one that ends mid-frame or holds a
 /// malformed frame is dropped, one from a hop not allowed to carry its
 /// origin is refused: each logged with the reason, the other streams of the
-/// connection unaffected.
+/// connection unaffected; a frame whose origin the peer may not carry
+/// closes the connection.
 pub async fn receive(
     incoming: quinn::Incoming,
     limits: Limits,
@@ -361,8 +362,8 @@ pub async fn receive(
         }
     };
     info!(%remote, uav = peer, "QUIC child connected");
-    // A frame is the header (≤ 64 KiB with the scenario name) plus the payload.
-    let max = limits.max_payload + limits.max_scenario + 4096;
+    // A frame is the fixed header (< 100 bytes), the scenario name and the payload.
+    let max = limits.max_payload + limits.max_scenario + 256;
     loop {
         let mut stream = match conn.accept_uni().await {
             Ok(s) => s,
@@ -372,6 +373,7 @@ pub async fn receive(
             }
         };
         let (out, routes, refused) = (out.clone(), routes.clone(), refused.clone());
+        let conn2 = conn.clone();
         tokio::spawn(async move {
             let buf = match stream.read_to_end(max).await {
                 Ok(b) => b,
@@ -411,11 +413,15 @@ pub async fn receive(
                 return;
             };
             if !routes.allows(peer, origin) {
+                // A peer that speaks for a UAV it does not relay is not to be
+                // trusted with anything else either.
                 warn!(
                     uav = peer,
-                    origin, "frame's origin does not route through this peer; refused"
+                    origin,
+                    "frame's origin does not route through this peer; refused, connection closed"
                 );
                 refused();
+                conn2.close(STOP_REFUSED.into(), b"origin does not route through you");
                 return;
             }
             let _ = out

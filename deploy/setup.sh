@@ -10,12 +10,14 @@
 #     models/imagenet-classes.tsv             (label map)
 #     venv/                                   (numpy + onnx for the converter; pymavlink
 #                                              for the MAVLink interop tests)
+#     ns3/a2uav-scenario                      (deploy/ns3/a2uav-scenario.cc on the PyPI ns3 wheel)
 #     env                                     (source it: exports ORT_DYLIB_PATH, A2UAV_HOME)
 #
 # Options (environment): A2UAV_HOME, A2UAV_DATASETS (folder holding
 # imagenet-classes.tsv and imagenet-sample/; default ../shared/datasets next
 # to the repository), A2UAV_MODELS (space-separated, default "lite0"; add
-# "lite1 lite2" for the A²-TA model comparison), A2UAV_SKIP_APT=1.
+# "lite1 lite2" for the A²-TA model comparison), A2UAV_SKIP_APT=1,
+# A2UAV_SKIP_NS3=1 (no evaluation harness).
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -30,7 +32,7 @@ log() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 mkdir -p "$home"/{wheels,onnxruntime,models}
 
 if [ "${A2UAV_SKIP_APT:-0}" != 1 ] && command -v apt-get >/dev/null; then
-  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev)
+  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++)
   missing=()
   for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
   if [ ${#missing[@]} -gt 0 ]; then
@@ -105,6 +107,38 @@ if [ ! -f "$labels" ]; then
   else
     echo "setup: $datasets/imagenet-classes.tsv not found; set A2UAV_DATASETS to the folder holding it" >&2
     exit 1
+  fi
+fi
+
+# ns-3 for the evaluation harness: headers and libraries from the official
+# PyPI wheel (Debian's 3.37 stalls 802.11n TCP flows), and our scenario
+# program compiled against them. Rebuilt when the source is newer.
+ns3_version=3.44.post0
+ns3dir="$home/ns3"
+scenario="$ns3dir/a2uav-scenario"
+if [ "${A2UAV_SKIP_NS3:-0}" != 1 ]; then
+  if [ ! -f "$ns3dir/ns3/lib64/libns3.44-core.so" ]; then
+    log "fetching ns-3 $ns3_version (PyPI wheel) for its headers and libraries"
+    "$home/venv/bin/pip" download -q --disable-pip-version-check --no-deps \
+      "ns3==$ns3_version" -d "$home/wheels"
+    whl=$(ls "$home"/wheels/ns3-"$ns3_version"-*.whl | head -n1)
+    mkdir -p "$ns3dir"
+    "$home/venv/bin/python" - "$whl" "$ns3dir" <<'PY'
+import sys, zipfile
+whl, out = sys.argv[1], sys.argv[2]
+with zipfile.ZipFile(whl) as z:
+    for n in z.namelist():
+        if n.startswith(("ns3/include/", "ns3/lib64/")):
+            z.extract(n, out)
+PY
+  fi
+  if [ ! -x "$scenario" ] || [ "$here/ns3/a2uav-scenario.cc" -nt "$scenario" ]; then
+    log "compiling the ns-3 scenario program"
+    P="$ns3dir/ns3"
+    g++ -std=c++20 -O2 -I"$P/include" -o "$scenario.tmp" "$here/ns3/a2uav-scenario.cc" \
+      -L"$P/lib64" -Wl,-rpath,"$P/lib64" -lns3.44-wifi -lns3.44-internet -lns3.44-applications \
+      -lns3.44-mobility -lns3.44-propagation -lns3.44-network -lns3.44-core
+    mv "$scenario.tmp" "$scenario"
   fi
 fi
 

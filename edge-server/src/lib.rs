@@ -10,11 +10,13 @@
 //! - [`model`]: the model TOML shared by the inference worker and A²-TA.
 //! - [`control`]: the MAVLink control plane (fleet tracking, TIMESYNC, parallel mission upload).
 //! - [`orchestrate`]: `serve --mission`: plan, push over MAVLink, serve.
+//! - [`evaluate`], [`sweeps`]: the paper's experiments with ns-3 as the network (`evaluate`).
 //! - [`config`]: `edge.toml` + flags.
 pub mod analyzer;
 pub mod classifier;
 pub mod config;
 pub mod control;
+pub mod evaluate;
 pub mod model;
 pub mod orchestrate;
 pub mod planner;
@@ -22,3 +24,4 @@ pub mod plots;
 pub mod preprocess;
 pub mod report;
 pub mod serve;
+pub mod sweeps;

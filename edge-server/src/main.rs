@@ -41,6 +41,8 @@ enum Command {
     },
     /// Plan a formation (Greedy-A²-TPP or an STBA baseline) for a mission.
     Plan(PlanArgs),
+    /// Reproduce the paper's experiments: plan, simulate with ns-3, score (see docs/evaluation.md).
+    Evaluate(EvalArgs),
     /// Upload a saved plan (from `plan`) to the fleet over MAVLink and exit.
     Push(PushArgs),
     /// Fleet CA and certificates for QUIC with mutual TLS.
@@ -55,6 +57,186 @@ enum Command {
         #[command(flatten)]
         settings: ServeSettings,
     },
+}
+
+#[derive(clap::Args, Debug)]
+struct EvalArgs {
+    /// Which figure: a (scenarios), b (deadline), c (UAVs), d (channel error),
+    /// e (targets), f (planner time), point (one instance: --uavs, --targets).
+    #[arg(long, default_value = "point")]
+    sweep: String,
+    /// The Q table with per-image records (from `analyze`).
+    #[arg(long, env = "A2UAV_QTABLE")]
+    qtable: PathBuf,
+    /// Seeds per instance (confidence intervals are over seeds).
+    #[arg(long, default_value_t = 5)]
+    seeds: u64,
+    /// Tasks per target (the paper: 500).
+    #[arg(long, default_value_t = 500)]
+    tasks: usize,
+    /// Planners (repeatable; default: greedy, opt, stba-h, stba-m, stba-l).
+    #[arg(long = "planner", value_enum)]
+    planners: Vec<a2uav_edge::planner::PlannerKind>,
+    /// Run Opt only on instances with at most this many UAVs.
+    #[arg(long, default_value_t = 12)]
+    opt_max_uavs: usize,
+    /// Opt: solver time limit in seconds.
+    #[arg(long, default_value_t = 30.0)]
+    opt_time_limit: f64,
+    /// Channel error ψ (sweep d sets its own).
+    #[arg(long, default_value_t = 0.0)]
+    psi: f64,
+    /// TCP per hop (the testbed) or end to end.
+    #[arg(long, default_value = "per-hop", value_parser = ["per-hop", "end-to-end"])]
+    tcp: String,
+    /// The scenario program (default: $A2UAV_HOME/ns3/a2uav-scenario, built by deploy/setup.sh).
+    #[arg(long)]
+    ns3: Option<PathBuf>,
+    /// CSV, plots and the run cache go here.
+    #[arg(long, default_value = "out/eval")]
+    out: PathBuf,
+    /// `point`: UAVs.
+    #[arg(long, default_value_t = 5)]
+    uavs: usize,
+    /// `point`: targets.
+    #[arg(long, default_value_t = 2)]
+    targets: usize,
+    /// `point`: side of the square area in metres (the paper: 500).
+    #[arg(long, default_value_t = 500.0)]
+    area: f64,
+    /// `point`: every target's scenario (default: round robin over the Q table's).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Parallel runs (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Link rate the planners assume, bytes/s (default: what a simulated
+    /// 802.11n MCS 7 chain of 3 hops carries with RTS/CTS, ≈ 1 MB/s).
+    #[arg(long, default_value_t = 1.0e6)]
+    link_bytes_per_s: f64,
+    /// Turn RTS/CTS off in the simulation (hidden relays then collide).
+    #[arg(long)]
+    no_rts_cts: bool,
+}
+
+fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
+    use a2uav_edge::planner::PlannerKind;
+    use a2uav_edge::sweeps::{SweepOptions, aggregate, run_sweep, to_csv};
+    if let Some(t) = a.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()?;
+    }
+    anyhow::ensure!(
+        a.seeds > 0 && a.tasks > 0,
+        "--seeds and --tasks: expected at least 1"
+    );
+    anyhow::ensure!((0.0..1.0).contains(&a.psi), "--psi: expected 0 <= ψ < 1");
+    anyhow::ensure!(a.link_bytes_per_s > 0.0, "--link-bytes-per-s: expected > 0");
+    anyhow::ensure!(a.area >= 10.0, "--area: expected at least 10 m");
+    let q = read_table(&a.qtable)?;
+    anyhow::ensure!(
+        !q.images.is_empty(),
+        "{}: no per-image records (write it with `a2uav-edge analyze`)",
+        a.qtable.display()
+    );
+    let ns3 = a
+        .ns3
+        .clone()
+        .unwrap_or_else(a2uav_edge::evaluate::default_ns3_binary);
+    anyhow::ensure!(
+        a.sweep == "f" || ns3.exists(),
+        "{}: the ns-3 scenario program is missing; run deploy/setup.sh (or pass --ns3)",
+        ns3.display()
+    );
+    let o = SweepOptions {
+        seeds: a.seeds,
+        tasks_per_target: a.tasks,
+        planners: if a.planners.is_empty() {
+            vec![
+                PlannerKind::Greedy,
+                PlannerKind::Opt,
+                PlannerKind::StbaH,
+                PlannerKind::StbaM,
+                PlannerKind::StbaL,
+            ]
+        } else {
+            a.planners.clone()
+        },
+        opt_max_uavs: a.opt_max_uavs,
+        milp: a2uav_edge::planner::milp::MilpOptions {
+            time_limit: std::time::Duration::from_secs_f64(a.opt_time_limit),
+            ..Default::default()
+        },
+        net: a2uav_edge::evaluate::NetParams {
+            psi: a.psi,
+            tcp: a.tcp.clone(),
+            rts_cts: !a.no_rts_cts,
+            ..Default::default()
+        },
+        ns3,
+        out: a.out.clone(),
+        point: (a.uavs, a.targets, a.scenario.clone().unwrap_or_default()),
+        link_bytes_per_s: a.link_bytes_per_s,
+        point_area_m: a.area,
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("{}", a.out.display()))?;
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} sweep [{bar:40}] {pos}/{len} runs  ETA {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let (results, errors) = run_sweep(&a.sweep, &q, &o, &|done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    let rows = aggregate(&results);
+    let csv = a.out.join(format!("{}.csv", a.sweep));
+    std::fs::write(&csv, to_csv(&rows)).with_context(|| format!("{}", csv.display()))?;
+    println!("wrote {}", csv.display());
+    let (title, x) = match a.sweep.as_str() {
+        "a" => ("Accomplished tasks per scenario (Δ = 0.1 s)", "scenario"),
+        "b" => ("Urban: accomplished tasks vs deadline", "Δ (s)"),
+        "c" => ("6 targets: accomplished tasks vs fleet size", "UAVs"),
+        "d" => (
+            "20 UAVs, 4 targets: accomplished tasks vs channel error",
+            "ψ",
+        ),
+        "e" => ("50 UAVs: accomplished tasks vs targets", "targets"),
+        "f" => ("Planner compute time", "UAVs = targets"),
+        _ => ("Accomplished tasks (Δ = 0.1 s)", "instance"),
+    };
+    if !rows.is_empty() {
+        for p in a2uav_edge::plots::sweep_plot(&rows, title, x, &a.out.join(&a.sweep))
+            .map_err(anyhow::Error::msg)?
+        {
+            println!("wrote {}", p.display());
+        }
+    }
+    println!(
+        "{:<8} {:<18} {:>7} {:>12} {:>8} {:>10}",
+        "planner", "x", "Δ (s)", "accomp. %", "± 95%", "plan ms"
+    );
+    for r in &rows {
+        println!(
+            "{:<8} {:<18} {:>7} {:>12.1} {:>8.1} {:>10.2}",
+            r.planner, r.label, r.delta_s, r.accomplished_pct, r.ci95, r.plan_ms
+        );
+    }
+    for e in &errors {
+        eprintln!("a2uav-edge: run failed: {e}");
+    }
+    anyhow::ensure!(
+        errors.is_empty(),
+        "{} of {} runs failed",
+        errors.len(),
+        errors.len() + results.len()
+    );
+    Ok(())
 }
 
 #[derive(Subcommand, Debug)]
@@ -850,6 +1032,7 @@ fn main() -> ExitCode {
             Command::Q { command } => q_command(command),
             Command::Plan(a) => plan_command(a),
             Command::Push(a) => push_command(a),
+            Command::Evaluate(a) => evaluate_command(a),
             Command::Certs { command } => certs_command(command),
             Command::Validate { config, settings } => {
                 let cfg = serve_config(config.as_ref(), settings)?;

@@ -304,3 +304,125 @@ fn draw_formation<DB: DrawingBackend>(
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
+
+/// An evaluation figure: accomplished tasks (or, for sweep `f`, planner
+/// time) against the sweep's x, one line per planner with 95% CI bars.
+pub fn sweep_plot(
+    rows: &[crate::sweeps::Row],
+    title: &str,
+    x_desc: &str,
+    stem: &Path,
+) -> PlotResult {
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    let time = rows.first().is_some_and(|r| r.sweep == "f");
+    let area = BitMapBackend::new(&png, (900, 560)).into_drawing_area();
+    draw_sweep(area, rows, title, x_desc, time)?;
+    let area = SVGBackend::new(&svg, (900, 560)).into_drawing_area();
+    draw_sweep(area, rows, title, x_desc, time)?;
+    Ok(vec![png, svg])
+}
+
+fn draw_sweep<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    rows: &[crate::sweeps::Row],
+    title: &str,
+    x_desc: &str,
+    time: bool,
+) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let xs: Vec<f64> = rows.iter().map(|r| r.x).collect();
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    let pad = ((hi - lo) * 0.05).max(0.5);
+    let y = |r: &crate::sweeps::Row| if time { r.plan_ms } else { r.accomplished_pct };
+    let y_max = if time {
+        rows.iter().map(y).fold(1.0, f64::max) * 1.2
+    } else {
+        100.0
+    };
+    // Categorical x (sweep a): label ticks with the scenario names.
+    let labels: std::collections::BTreeMap<i64, String> = rows
+        .iter()
+        .map(|r| ((r.x * 1000.0).round() as i64, r.label.clone()))
+        .collect();
+    let categorical = rows.first().is_some_and(|r| r.sweep == "a");
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((lo - pad)..(hi + pad), 0f64..y_max)
+        .map_err(|e| err(&e))?;
+    let fmt = |x: &f64| {
+        if categorical {
+            labels
+                .get(&((x * 1000.0).round() as i64))
+                .cloned()
+                .unwrap_or_default()
+        } else {
+            format!("{x}")
+        }
+    };
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(if time {
+            "planner time (ms)"
+        } else {
+            "accomplished tasks (%)"
+        })
+        .x_label_formatter(&fmt)
+        .x_labels(if categorical {
+            labels.len().max(2) * 2 + 1
+        } else {
+            10
+        })
+        .draw()
+        .map_err(|e| err(&e))?;
+    let mut planners: Vec<&str> = rows.iter().map(|r| r.planner.as_str()).collect();
+    planners.dedup();
+    planners.sort_unstable();
+    planners.dedup();
+    for (i, p) in planners.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        let pts: Vec<&crate::sweeps::Row> = rows.iter().filter(|r| r.planner == *p).collect();
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|r| (r.x, y(r))),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| err(&e))?
+            .label(p.to_string())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+        if !time {
+            chart
+                .draw_series(pts.iter().map(|r| {
+                    ErrorBar::new_vertical(
+                        r.x,
+                        (r.accomplished_pct - r.ci95).max(0.0),
+                        r.accomplished_pct,
+                        (r.accomplished_pct + r.ci95).min(100.0),
+                        color.filled(),
+                        6,
+                    )
+                }))
+                .map_err(|e| err(&e))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

@@ -189,21 +189,40 @@ fn certs_init_then_issue_and_errors_that_say_what_to_do() {
     let dir = std::env::temp_dir().join(format!("a2uav-edge-certs-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let d = dir.to_str().unwrap();
-    let out = edge().args(["certs", "issue", "3", "--dir", d]).output().unwrap();
+    let out = edge()
+        .args(["certs", "issue", "3", "--dir", d])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("ca.pem") && err.contains("certs init"), "{err}");
+    assert!(
+        err.contains("ca.pem") && err.contains("certs init"),
+        "{err}"
+    );
     let out = edge().args(["certs", "init", "--dir", d]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for f in ["ca.pem", "ca.key", "edge.pem", "edge.key"] {
         assert!(dir.join(f).exists(), "{f}");
     }
-    let out = edge().args(["certs", "issue", "3", "--dir", d]).output().unwrap();
+    let out = edge()
+        .args(["certs", "issue", "3", "--dir", d])
+        .output()
+        .unwrap();
     assert!(out.status.success());
     assert!(dir.join("uav-3.pem").exists() && dir.join("uav-3.key").exists());
-    let out = edge().args(["certs", "issue", "three", "--dir", d]).output().unwrap();
+    let out = edge()
+        .args(["certs", "issue", "three", "--dir", d])
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected a UAV id or `edge`"));
     let out = edge().args(["certs", "init", "--dir", d]).output().unwrap();
-    assert!(!out.status.success(), "a second CA over the first is refused");
+    assert!(
+        !out.status.success(),
+        "a second CA over the first is refused"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

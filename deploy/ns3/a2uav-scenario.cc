@@ -1,0 +1,422 @@
+// A²-UAV evaluation scenario for ns-3 (3.44): a planned formation as an
+// 802.11n 2.4 GHz ad hoc network, every task as a message over TCP, the
+// time each task's last byte reaches the edge σ.
+//
+// Built by deploy/setup.sh against the official PyPI `ns3` wheel; driven by
+// `a2uav-edge evaluate`, which writes the input and reads the output.
+//
+// Input (text, one record per line, `#` comments):
+//   param <name> <value>   psi (packet error rate on every reception),
+//                          seed, range_m (16), data_mode (HtMcs7),
+//                          control_mode (HtMcs0), tcp (per-hop | end-to-end),
+//                          stop_s (simulated seconds), drop_after_s (a sender
+//                          drops a task still unsent this long after its
+//                          creation, as the agents' uplinks do), rts_cts
+//                          (0 | 1), ampdu_bytes (A-MPDU limit, 0 = off)
+//   node <id> <x> <y>      id 0 is σ
+//   route <id> <next>      every UAV's next hop (a tree rooted at 0)
+//   task <src> <seq> <bytes> <created_s>
+// Output on stdout:
+//   delivered <src> <seq> <t_s>   last byte at σ (application layer)
+//   dropped <src> <seq> <t_s>     given up at some UAV (too old to send)
+//   summary <delivered> <dropped> <wall_ms>
+//
+// Transport: `end-to-end` opens one TCP connection per source to σ along
+// static routes of the tree; `per-hop` (the A²-UAV testbed, and our agents)
+// terminates TCP at every hop and forwards whole tasks, like a relay.
+
+#include "ns3/applications-module.h"
+#include "ns3/core-module.h"
+#include "ns3/internet-module.h"
+#include "ns3/mobility-module.h"
+#include "ns3/network-module.h"
+#include "ns3/wifi-module.h"
+
+#include <chrono>
+#include <cstdint>
+#include <cstring>
+#include <deque>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+using namespace ns3;
+
+namespace {
+
+constexpr uint16_t kPort = 7000;
+constexpr uint32_t kMagic = 0xA2A2A2A2;
+constexpr size_t kHeader = 28; // magic, src, seq (u64), bytes, created (f64)
+
+struct Message {
+  uint32_t src;
+  uint64_t seq;
+  uint32_t bytes;
+  double created;
+};
+
+struct Params {
+  double psi = 0.0;
+  uint32_t seed = 1;
+  double range = 16.0;
+  std::string dataMode = "HtMcs7";
+  std::string controlMode = "HtMcs0";
+  bool perHop = true;
+  double stop = 30.0;
+  double dropAfter = 1.0;
+  bool rtsCts = false;
+  uint32_t ampdu = 65535;
+};
+
+void put32(uint8_t *p, uint32_t v) { std::memcpy(p, &v, 4); }
+void put64(uint8_t *p, uint64_t v) { std::memcpy(p, &v, 8); }
+uint32_t get32(const uint8_t *p) { uint32_t v; std::memcpy(&v, p, 4); return v; }
+uint64_t get64(const uint8_t *p) { uint64_t v; std::memcpy(&v, p, 8); return v; }
+
+uint64_t g_delivered = 0, g_dropped = 0;
+
+/// One TCP connection toward a next hop (or σ), fed message by message.
+/// Header bytes are real, the body is virtual (zero-filled) packet payload,
+/// so a 150 kB task costs no memory.
+class Sender {
+public:
+  Sender(Ptr<Node> node, Ipv4Address to, double dropAfter)
+      : m_dropAfter(dropAfter) {
+    m_socket = Socket::CreateSocket(node, TcpSocketFactory::GetTypeId());
+    m_socket->Bind();
+    m_socket->SetConnectCallback(
+        MakeCallback(&Sender::Connected, this),
+        MakeCallback(&Sender::Failed, this));
+    m_socket->SetSendCallback(MakeCallback(&Sender::Space, this));
+    m_socket->Connect(InetSocketAddress(to, kPort));
+  }
+
+  void Enqueue(const Message &m) {
+    m_queue.push_back(m);
+    Pump();
+  }
+
+private:
+  void Connected(Ptr<Socket>) { m_up = true; Pump(); }
+  void Failed(Ptr<Socket>) { m_up = false; }
+  void Space(Ptr<Socket>, uint32_t) { Pump(); }
+
+  void Pump() {
+    if (!m_up) return;
+    while (!m_queue.empty()) {
+      Message &m = m_queue.front();
+      if (m_sent == 0 && Simulator::Now().GetSeconds() - m.created > m_dropAfter) {
+        std::cout << "dropped " << m.src << " " << m.seq << " "
+                  << Simulator::Now().GetSeconds() << "\n";
+        g_dropped++;
+        m_queue.pop_front();
+        continue;
+      }
+      uint32_t total = kHeader + m.bytes;
+      while (m_sent < total) {
+        uint32_t avail = m_socket->GetTxAvailable();
+        if (avail == 0) return;
+        Ptr<Packet> p;
+        uint32_t n;
+        if (m_sent < kHeader) {
+          uint8_t h[kHeader];
+          put32(h, kMagic);
+          put32(h + 4, m.src);
+          put64(h + 8, m.seq);
+          put32(h + 16, m.bytes);
+          std::memcpy(h + 20, &m.created, 8);
+          n = std::min<uint32_t>(avail, kHeader - m_sent);
+          p = Create<Packet>(h + m_sent, n);
+        } else {
+          n = std::min<uint32_t>(avail, total - m_sent);
+          p = Create<Packet>(n);
+        }
+        int r = m_socket->Send(p);
+        if (r <= 0) return;
+        m_sent += static_cast<uint32_t>(r);
+      }
+      m_sent = 0;
+      m_queue.pop_front();
+    }
+  }
+
+  Ptr<Socket> m_socket;
+  std::deque<Message> m_queue;
+  uint32_t m_sent = 0;
+  bool m_up = false;
+  double m_dropAfter;
+};
+
+/// Parses the task stream of one accepted connection.
+struct Parser {
+  uint8_t header[kHeader];
+  uint32_t have = 0;
+  uint64_t bodyLeft = 0;
+  Message cur{};
+};
+
+class Receiver {
+public:
+  Receiver(Ptr<Node> node, uint32_t id, Sender *forward)
+      : m_id(id), m_forward(forward) {
+    m_socket = Socket::CreateSocket(node, TcpSocketFactory::GetTypeId());
+    m_socket->Bind(InetSocketAddress(Ipv4Address::GetAny(), kPort));
+    m_socket->Listen();
+    m_socket->SetAcceptCallback(
+        MakeNullCallback<bool, Ptr<Socket>, const Address &>(),
+        MakeCallback(&Receiver::Accept, this));
+  }
+
+private:
+  void Accept(Ptr<Socket> s, const Address &) {
+    m_parsers[PeekPointer(s)] = Parser{};
+    s->SetRecvCallback(MakeCallback(&Receiver::Read, this));
+  }
+
+  void Read(Ptr<Socket> s) {
+    Parser &st = m_parsers[PeekPointer(s)];
+    Ptr<Packet> p;
+    while ((p = s->Recv())) {
+      uint32_t size = p->GetSize();
+      std::vector<uint8_t> buf(size);
+      p->CopyData(buf.data(), size);
+      uint32_t off = 0;
+      while (off < size) {
+        if (st.have < kHeader) {
+          uint32_t n = std::min<uint32_t>(kHeader - st.have, size - off);
+          std::memcpy(st.header + st.have, buf.data() + off, n);
+          st.have += n;
+          off += n;
+          if (st.have == kHeader) {
+            if (get32(st.header) != kMagic) {
+              NS_FATAL_ERROR("stream out of sync at node " << m_id);
+            }
+            st.cur.src = get32(st.header + 4);
+            st.cur.seq = get64(st.header + 8);
+            st.cur.bytes = get32(st.header + 16);
+            std::memcpy(&st.cur.created, st.header + 20, 8);
+            st.bodyLeft = st.cur.bytes;
+          }
+        }
+        if (st.have == kHeader) {
+          uint64_t n = std::min<uint64_t>(st.bodyLeft, size - off);
+          st.bodyLeft -= n;
+          off += static_cast<uint32_t>(n);
+          if (st.bodyLeft == 0) {
+            Done(st.cur);
+            st.have = 0;
+          }
+        }
+      }
+    }
+  }
+
+  void Done(const Message &m) {
+    if (m_forward) {
+      m_forward->Enqueue(m);
+      return;
+    }
+    std::cout << "delivered " << m.src << " " << m.seq << " "
+              << Simulator::Now().GetSeconds() << "\n";
+    g_delivered++;
+  }
+
+  Ptr<Socket> m_socket;
+  uint32_t m_id;
+  Sender *m_forward;
+  std::map<Socket *, Parser> m_parsers;
+};
+
+} // namespace
+
+int main(int argc, char *argv[]) {
+  auto wallStart = std::chrono::steady_clock::now();
+  std::string input;
+  CommandLine cmd(__FILE__);
+  cmd.AddValue("input", "scenario file written by a2uav-edge evaluate", input);
+  cmd.Parse(argc, argv);
+  if (input.empty()) {
+    std::cerr << "usage: a2uav-scenario --input=FILE\n";
+    return 2;
+  }
+  std::ifstream in(input);
+  if (!in) {
+    std::cerr << input << ": cannot open\n";
+    return 2;
+  }
+  Params prm;
+  std::map<uint32_t, std::pair<double, double>> pos;
+  std::map<uint32_t, uint32_t> next;
+  std::vector<Message> tasks;
+  std::string line;
+  size_t lineNo = 0;
+  while (std::getline(in, line)) {
+    lineNo++;
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ss(line);
+    std::string kind;
+    ss >> kind;
+    bool ok = true;
+    if (kind == "param") {
+      std::string k, v;
+      ss >> k >> v;
+      if (k == "psi") prm.psi = std::stod(v);
+      else if (k == "seed") prm.seed = static_cast<uint32_t>(std::stoul(v));
+      else if (k == "range_m") prm.range = std::stod(v);
+      else if (k == "data_mode") prm.dataMode = v;
+      else if (k == "control_mode") prm.controlMode = v;
+      else if (k == "tcp") prm.perHop = (v == "per-hop");
+      else if (k == "stop_s") prm.stop = std::stod(v);
+      else if (k == "drop_after_s") prm.dropAfter = std::stod(v);
+      else if (k == "rts_cts") prm.rtsCts = (v == "1" || v == "on");
+      else if (k == "ampdu_bytes") prm.ampdu = static_cast<uint32_t>(std::stoul(v));
+      else ok = false;
+    } else if (kind == "node") {
+      uint32_t id; double x, y;
+      ok = static_cast<bool>(ss >> id >> x >> y);
+      pos[id] = {x, y};
+    } else if (kind == "route") {
+      uint32_t id, nh;
+      ok = static_cast<bool>(ss >> id >> nh);
+      next[id] = nh;
+    } else if (kind == "task") {
+      Message m{};
+      ok = static_cast<bool>(ss >> m.src >> m.seq >> m.bytes >> m.created);
+      tasks.push_back(m);
+    } else {
+      ok = false;
+    }
+    if (!ok) {
+      std::cerr << input << ":" << lineNo << ": cannot parse: " << line << "\n";
+      return 2;
+    }
+  }
+  if (!pos.count(0)) {
+    std::cerr << input << ": no node 0 (the edge)\n";
+    return 2;
+  }
+  RngSeedManager::SetSeed(prm.seed);
+  RngSeedManager::SetRun(1);
+  Config::SetDefault("ns3::TcpSocket::SegmentSize", UintegerValue(1448));
+  if (prm.rtsCts)
+    Config::SetDefault("ns3::WifiRemoteStationManager::RtsCtsThreshold", UintegerValue(0));
+  Config::SetDefault("ns3::TcpSocket::SndBufSize", UintegerValue(1 << 20));
+  Config::SetDefault("ns3::TcpSocket::RcvBufSize", UintegerValue(1 << 20));
+
+  // Node ids in the file → ns-3 node index.
+  std::map<uint32_t, uint32_t> index;
+  NodeContainer nodes;
+  for (auto &[id, p] : pos) {
+    index[id] = nodes.GetN();
+    nodes.Create(1);
+  }
+  MobilityHelper mob;
+  Ptr<ListPositionAllocator> alloc = CreateObject<ListPositionAllocator>();
+  for (auto &[id, p] : pos) alloc->Add(Vector(p.first, p.second, 0.0));
+  mob.SetPositionAllocator(alloc);
+  mob.SetMobilityModel("ns3::ConstantPositionMobilityModel");
+  mob.Install(nodes);
+
+  WifiHelper wifi;
+  wifi.SetStandard(WIFI_STANDARD_80211n);
+  wifi.SetRemoteStationManager("ns3::ConstantRateWifiManager", "DataMode",
+                               StringValue(prm.dataMode), "ControlMode",
+                               StringValue(prm.controlMode));
+  YansWifiChannelHelper channel;
+  channel.SetPropagationDelay("ns3::ConstantSpeedPropagationDelayModel");
+  channel.AddPropagationLoss("ns3::RangePropagationLossModel", "MaxRange",
+                             DoubleValue(prm.range));
+  YansWifiPhyHelper phy;
+  phy.SetChannel(channel.Create());
+  phy.Set("ChannelSettings", StringValue("{0, 20, BAND_2_4GHZ, 0}"));
+  WifiMacHelper mac;
+  mac.SetType("ns3::AdhocWifiMac");
+  NetDeviceContainer devs = wifi.Install(phy, mac, nodes);
+  Config::Set("/NodeList/*/DeviceList/*/$ns3::WifiNetDevice/Mac/BE_MaxAmpduSize",
+              UintegerValue(prm.ampdu));
+  if (prm.psi > 0) {
+    for (uint32_t i = 0; i < devs.GetN(); i++) {
+      Ptr<RateErrorModel> em = CreateObject<RateErrorModel>();
+      em->SetAttribute("ErrorRate", DoubleValue(prm.psi));
+      em->SetAttribute("ErrorUnit", StringValue("ERROR_UNIT_PACKET"));
+      DynamicCast<WifiNetDevice>(devs.Get(i))->GetPhy()->SetPostReceptionErrorModel(em);
+    }
+  }
+
+  InternetStackHelper stack;
+  Ipv4StaticRoutingHelper staticRouting;
+  stack.SetRoutingHelper(staticRouting);
+  stack.Install(nodes);
+  Ipv4AddressHelper addr;
+  addr.SetBase("10.0.0.0", "255.255.0.0");
+  Ipv4InterfaceContainer ifs = addr.Assign(devs);
+  auto ip = [&](uint32_t id) { return ifs.GetAddress(index.at(id)); };
+
+  // Static routes along the tree: toward σ through the next hop, and back.
+  auto routing = [&](uint32_t id) {
+    return staticRouting.GetStaticRouting(nodes.Get(index.at(id))->GetObject<Ipv4>());
+  };
+  for (auto &[id, nh] : next) {
+    if (!pos.count(id) || !pos.count(nh)) {
+      std::cerr << input << ": route " << id << " -> " << nh << " names an unknown node\n";
+      return 2;
+    }
+  }
+  for (auto &[src, _] : next) {
+    std::vector<uint32_t> path{src};
+    while (path.back() != 0) {
+      auto it = next.find(path.back());
+      if (it == next.end() || path.size() > next.size() + 1) {
+        std::cerr << input << ": UAV " << src << " has no route to the edge\n";
+        return 2;
+      }
+      path.push_back(it->second);
+    }
+    for (size_t i = 0; i + 1 < path.size(); i++) {
+      if (path[i + 1] != 0) routing(path[i])->AddHostRouteTo(ip(0), ip(path[i + 1]), 1);
+      if (i > 0) routing(path[i + 1])->AddHostRouteTo(ip(src), ip(path[i]), 1);
+    }
+    if (path.size() > 2) routing(0)->AddHostRouteTo(ip(src), ip(path[path.size() - 2]), 1);
+  }
+
+  // Applications.
+  std::vector<std::unique_ptr<Sender>> senders;
+  std::vector<std::unique_ptr<Receiver>> receivers;
+  std::map<uint32_t, Sender *> uplink; // node -> its sender toward the next hop / σ
+  receivers.push_back(std::make_unique<Receiver>(nodes.Get(index.at(0)), 0, nullptr));
+  for (auto &[id, nh] : next) {
+    Ipv4Address to = prm.perHop ? ip(nh) : ip(0);
+    senders.push_back(std::make_unique<Sender>(nodes.Get(index.at(id)), to, prm.dropAfter));
+    uplink[id] = senders.back().get();
+  }
+  if (prm.perHop) {
+    for (auto &[id, nh] : next) {
+      bool hasChild = false;
+      for (auto &[c, p] : next) hasChild |= (p == id);
+      if (hasChild)
+        receivers.push_back(std::make_unique<Receiver>(nodes.Get(index.at(id)), id, uplink[id]));
+    }
+  }
+  for (const Message &m : tasks) {
+    auto it = uplink.find(m.src);
+    if (it == uplink.end()) {
+      std::cerr << input << ": task source " << m.src << " has no route\n";
+      return 2;
+    }
+    Sender *s = it->second;
+    // Connections come up in the first 100 ms; tasks start after.
+    Simulator::Schedule(Seconds(m.created), [s, m]() { s->Enqueue(m); });
+  }
+  Simulator::Stop(Seconds(prm.stop));
+  Simulator::Run();
+  Simulator::Destroy();
+  auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(
+                std::chrono::steady_clock::now() - wallStart)
+                .count();
+  std::cout << "summary " << g_delivered << " " << g_dropped << " " << ms << "\n";
+  return 0;
+}

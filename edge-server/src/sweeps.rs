@@ -1,0 +1,462 @@
+//! The paper's evaluation figures as sweeps of [`crate::evaluate`] runs.
+//!
+//! | sweep | varies | fixed |
+//! |---|---|---|
+//! | `a` | scenario (every target the same one) | 20 UAVs, 4 targets, Δ = 0.1 s |
+//! | `b` | Δ ∈ {0.06 … 0.1} s (one run per seed serves all) | Urban, 20 UAVs, 4 targets |
+//! | `c` | UAVs ∈ {6, 12, 18, 24, 30} | 6 targets, Δ = 0.1 s |
+//! | `d` | channel error ψ ∈ {0, 0.05, 0.1, 0.15} | 20 UAVs, 4 targets, Δ = 0.1 s |
+//! | `e` | targets ∈ {10 … 50} | 50 UAVs, Δ = 0.1 s |
+//! | `f` | instance size (UAVs = targets ∈ {5 … 50}) | planner compute time only |
+//! | `point` | nothing: one instance from the command line | |
+//!
+//! Runs go in parallel on every core (each ns-3 process is
+//! single-threaded); each run's result is cached as JSON under
+//! `OUT/cache/`, so an interrupted sweep resumes and a re-plot is free.
+//! Opt runs only on instances with at most `opt_max_uavs` UAVs, under its
+//! time limit.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use a2uav_common::mission::Mission;
+use a2uav_common::qtable::QTable;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::evaluate::{NetParams, accomplished, mean_ci95, scenario_text, simulate, tasks_for};
+use crate::planner::{PlannerKind, milp::MilpOptions, plan_with};
+
+/// The deadlines every run is scored at.
+pub const DELTAS: [f64; 5] = [0.06, 0.07, 0.08, 0.09, 0.1];
+
+#[derive(Clone, Debug)]
+pub struct SweepOptions {
+    pub seeds: u64,
+    pub tasks_per_target: usize,
+    pub planners: Vec<PlannerKind>,
+    pub opt_max_uavs: usize,
+    pub milp: MilpOptions,
+    pub net: NetParams,
+    pub ns3: PathBuf,
+    pub out: PathBuf,
+    /// For `point`: (uavs, targets, scenario or empty for round robin).
+    pub point: (usize, usize, String),
+    /// For `point`: side of the square area, m (the paper: 500); the
+    /// instance is the paper's, scaled.
+    pub point_area_m: f64,
+    /// The link rate the planners assume, bytes/s (calibrated to what the
+    /// simulated 802.11n chains carry; see docs/evaluation.md).
+    pub link_bytes_per_s: f64,
+}
+
+/// One instance of a sweep (before seeds and planners).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Instance {
+    pub sweep: String,
+    /// The x value plotted (scenario index for `a`).
+    pub x: f64,
+    pub label: String,
+    pub uavs: usize,
+    pub targets: usize,
+    /// Targets' scenarios, round robin.
+    pub scenarios: Vec<String>,
+    pub psi: f64,
+}
+
+/// One run's outcome.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunResult {
+    pub instance: Instance,
+    pub seed: u64,
+    pub planner: String,
+    /// Accomplished % at each of [`DELTAS`].
+    pub accomplished_pct: Vec<f64>,
+    pub plan_ms: f64,
+    pub covered: usize,
+    pub tasks: usize,
+    pub delivered: usize,
+    pub sim_wall_ms: u64,
+}
+
+/// The instances of a sweep.
+pub fn instances(sweep: &str, all: &[String], o: &SweepOptions) -> Result<Vec<Instance>, String> {
+    let inst = |x: f64, label: String, uavs, targets, scenarios: Vec<String>, psi| Instance {
+        sweep: sweep.to_string(),
+        x,
+        label,
+        uavs,
+        targets,
+        scenarios,
+        psi,
+    };
+    let urban = vec!["urban".to_string()];
+    Ok(match sweep {
+        "a" => all
+            .iter()
+            .enumerate()
+            .map(|(i, s)| inst(i as f64, s.clone(), 20, 4, vec![s.clone()], o.net.psi))
+            .collect(),
+        "b" => vec![inst(0.0, "urban".into(), 20, 4, urban, o.net.psi)],
+        "c" => [6, 12, 18, 24, 30]
+            .iter()
+            .map(|&u| inst(u as f64, format!("{u} UAVs"), u, 6, all.to_vec(), o.net.psi))
+            .collect(),
+        "d" => [0.0, 0.05, 0.1, 0.15]
+            .iter()
+            .map(|&p| inst(p, format!("ψ = {p}"), 20, 4, all.to_vec(), p))
+            .collect(),
+        "e" => [10, 20, 30, 40, 50]
+            .iter()
+            .map(|&t| {
+                inst(
+                    t as f64,
+                    format!("{t} targets"),
+                    50,
+                    t,
+                    all.to_vec(),
+                    o.net.psi,
+                )
+            })
+            .collect(),
+        "f" => [5, 10, 20, 30, 40, 50]
+            .iter()
+            .map(|&n| inst(n as f64, format!("{n}×{n}"), n, n, all.to_vec(), o.net.psi))
+            .collect(),
+        "point" => {
+            let (u, t, s) = &o.point;
+            let sc = if s.is_empty() {
+                all.to_vec()
+            } else {
+                vec![s.clone()]
+            };
+            vec![inst(
+                0.0,
+                format!("{u} UAVs × {t} targets"),
+                *u,
+                *t,
+                sc,
+                o.net.psi,
+            )]
+        }
+        _ => return Err(format!("unknown sweep {sweep:?} (a, b, c, d, e, f, point)")),
+    })
+}
+
+fn cache_path(o: &SweepOptions, i: &Instance, seed: u64, planner: &str) -> PathBuf {
+    o.out.join("cache").join(format!(
+        "{}-a{}-x{}-u{}-t{}-psi{}-{}-s{seed}-n{}-{}-w{}-rts{}.json",
+        i.sweep,
+        if i.sweep == "point" {
+            o.point_area_m
+        } else {
+            500.0
+        },
+        i.x,
+        i.uavs,
+        i.targets,
+        i.psi,
+        planner,
+        o.tasks_per_target,
+        o.net.tcp,
+        o.link_bytes_per_s,
+        u8::from(o.net.rts_cts)
+    ))
+}
+
+/// Plans and (except for sweep `f`) simulates one run.
+pub fn run_one(
+    i: &Instance,
+    seed: u64,
+    kind: PlannerKind,
+    q: &QTable,
+    o: &SweepOptions,
+) -> Result<RunResult, String> {
+    let cache = cache_path(o, i, seed, kind.name());
+    if let Ok(text) = std::fs::read_to_string(&cache) {
+        if let Ok(r) = serde_json::from_str::<RunResult>(&text) {
+            return Ok(r);
+        }
+    }
+    let mut m = Mission::random(seed, i.uavs, i.targets, &i.scenarios);
+    if i.sweep == "point" && (o.point_area_m - m.area[0]).abs() > 1e-9 {
+        let k = o.point_area_m / m.area[0];
+        m.area = [o.point_area_m, o.point_area_m];
+        m.edge = a2uav_common::geometry::Point::new(m.edge.x * k, m.edge.y * k);
+        for t in &mut m.targets {
+            (t.x, t.y) = (t.x * k, t.y * k);
+        }
+        for u in &mut m.uavs {
+            (u.x, u.y) = (u.x * k, u.y * k);
+        }
+    }
+    m.link = a2uav_common::mission::LinkModel::Constant {
+        bytes_per_s: o.link_bytes_per_s,
+    };
+    let started = Instant::now();
+    let f = plan_with(kind, &m, q, &o.milp).map_err(|e| format!("{}: {e}", kind.name()))?;
+    let plan_ms = started.elapsed().as_secs_f64() * 1e3;
+    f.validate(&m, q)
+        .map_err(|e| format!("{}: invalid formation, not simulated: {e}", kind.name()))?;
+    let covered = f.predictions.iter().filter(|p| p.covered).count();
+    let total = o.tasks_per_target * i.targets;
+    let (pct, delivered, wall, tasks) = if i.sweep == "f" {
+        (vec![f64::NAN; DELTAS.len()], 0, 0, 0)
+    } else {
+        let tasks = tasks_for(&f, &m, q, o.tasks_per_target, seed)?;
+        let net = NetParams {
+            psi: i.psi,
+            ..o.net.clone()
+        };
+        let input = cache.with_extension("ns3.txt");
+        std::fs::create_dir_all(input.parent().unwrap_or(Path::new(".")))
+            .map_err(|e| format!("{}: {e}", o.out.display()))?;
+        std::fs::write(&input, scenario_text(&f, &tasks, &net, m.r_com, seed))
+            .map_err(|e| format!("{}: {e}", input.display()))?;
+        let sim = simulate(&o.ns3, &input)?;
+        let _ = std::fs::remove_file(&input);
+        (
+            accomplished(&tasks, &sim, &DELTAS, total),
+            sim.delivered.len(),
+            sim.wall_ms,
+            tasks.len(),
+        )
+    };
+    let r = RunResult {
+        instance: i.clone(),
+        seed,
+        planner: kind.name().to_string(),
+        accomplished_pct: pct,
+        plan_ms,
+        covered,
+        tasks,
+        delivered,
+        sim_wall_ms: wall,
+    };
+    if let Some(dir) = cache.parent() {
+        let _ = std::fs::create_dir_all(dir);
+    }
+    let _ = std::fs::write(&cache, serde_json::to_string(&r).unwrap_or_default());
+    Ok(r)
+}
+
+/// Every run of a sweep, in parallel, with `progress(done, total)`.
+pub fn run_sweep(
+    sweep: &str,
+    q: &QTable,
+    o: &SweepOptions,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(Vec<RunResult>, Vec<String>), String> {
+    let all: Vec<String> = q
+        .scenarios
+        .keys()
+        .filter(|s| *s != "all")
+        .cloned()
+        .collect();
+    let inst = instances(sweep, &all, o)?;
+    let mut jobs = Vec::new();
+    for i in &inst {
+        for seed in 1..=o.seeds {
+            for &k in &o.planners {
+                if k == PlannerKind::Opt && i.uavs > o.opt_max_uavs {
+                    continue;
+                }
+                jobs.push((i.clone(), seed, k));
+            }
+        }
+    }
+    let total = jobs.len() as u64;
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let results: Vec<Result<RunResult, String>> = jobs
+        .par_iter()
+        .map(|(i, seed, k)| {
+            let r = run_one(i, *seed, *k, q, o);
+            progress(
+                done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                total,
+            );
+            r
+        })
+        .collect();
+    let mut ok = Vec::new();
+    let mut errors = Vec::new();
+    for r in results {
+        match r {
+            Ok(r) => ok.push(r),
+            Err(e) => errors.push(e),
+        }
+    }
+    Ok((ok, errors))
+}
+
+/// One aggregated row: a planner at an x (and Δ) over seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub sweep: String,
+    pub x: f64,
+    pub label: String,
+    pub planner: String,
+    pub delta_s: f64,
+    pub psi: f64,
+    pub uavs: usize,
+    pub targets: usize,
+    pub seeds: usize,
+    pub accomplished_pct: f64,
+    pub ci95: f64,
+    pub plan_ms: f64,
+}
+
+/// Rows for the sweep's figure: Δ = 0.1 s except sweep `b`, which has a
+/// row per Δ (x = Δ).
+pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
+    use std::collections::BTreeMap;
+    let mut groups: BTreeMap<(String, String, i64), Vec<&RunResult>> = BTreeMap::new();
+    for r in results {
+        let key = (
+            r.instance.sweep.clone(),
+            r.planner.clone(),
+            (r.instance.x * 1e6) as i64,
+        );
+        groups.entry(key).or_default().push(r);
+    }
+    let mut rows = Vec::new();
+    for ((sweep, planner, _), rs) in groups {
+        let i = &rs[0].instance;
+        let deltas: Vec<usize> = if sweep == "b" {
+            (0..DELTAS.len()).collect()
+        } else {
+            vec![DELTAS.len() - 1]
+        };
+        let plan: Vec<f64> = rs.iter().map(|r| r.plan_ms).collect();
+        for d in deltas {
+            let v: Vec<f64> = rs.iter().map(|r| r.accomplished_pct[d]).collect();
+            let (m, h) = mean_ci95(&v);
+            rows.push(Row {
+                sweep: sweep.clone(),
+                x: if sweep == "b" { DELTAS[d] } else { i.x },
+                label: if sweep == "b" {
+                    format!("Δ = {} s", DELTAS[d])
+                } else {
+                    i.label.clone()
+                },
+                planner: planner.clone(),
+                delta_s: DELTAS[d],
+                psi: i.psi,
+                uavs: i.uavs,
+                targets: i.targets,
+                seeds: rs.len(),
+                accomplished_pct: m,
+                ci95: h,
+                plan_ms: mean_ci95(&plan).0,
+            });
+        }
+    }
+    rows.sort_by(|a, b| {
+        (a.planner.as_str(), a.x)
+            .partial_cmp(&(b.planner.as_str(), b.x))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    rows
+}
+
+pub fn to_csv(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "sweep,x,label,planner,delta_s,psi,uavs,targets,seeds,accomplished_pct,ci95,plan_ms\n",
+    );
+    for r in rows {
+        s += &format!(
+            "{},{},\"{}\",{},{},{},{},{},{},{:.3},{:.3},{:.3}\n",
+            r.sweep,
+            r.x,
+            r.label,
+            r.planner,
+            r.delta_s,
+            r.psi,
+            r.uavs,
+            r.targets,
+            r.seeds,
+            r.accomplished_pct,
+            r.ci95,
+            r.plan_ms
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts() -> SweepOptions {
+        SweepOptions {
+            seeds: 1,
+            tasks_per_target: 10,
+            planners: vec![PlannerKind::Greedy],
+            opt_max_uavs: 12,
+            milp: MilpOptions::default(),
+            net: NetParams::default(),
+            ns3: PathBuf::from("/nonexistent"),
+            out: std::env::temp_dir().join("a2uav-sweep-test"),
+            point: (5, 2, String::new()),
+            point_area_m: 500.0,
+            link_bytes_per_s: 1e6,
+        }
+    }
+
+    #[test]
+    fn sweeps_match_the_paper_figures() {
+        let all: Vec<String> = ["maritime", "urban"].map(String::from).to_vec();
+        let o = opts();
+        assert_eq!(instances("a", &all, &o).unwrap().len(), 2);
+        let d = instances("d", &all, &o).unwrap();
+        assert_eq!(
+            d.iter().map(|i| i.psi).collect::<Vec<_>>(),
+            vec![0.0, 0.05, 0.1, 0.15]
+        );
+        assert!(
+            instances("e", &all, &o)
+                .unwrap()
+                .iter()
+                .all(|i| i.uavs == 50)
+        );
+        assert!(instances("z", &all, &o).is_err());
+    }
+
+    #[test]
+    fn sweep_b_has_a_row_per_deadline_and_others_use_100_ms() {
+        let i = Instance {
+            sweep: "b".into(),
+            x: 0.0,
+            label: "urban".into(),
+            uavs: 4,
+            targets: 2,
+            scenarios: vec!["urban".into()],
+            psi: 0.0,
+        };
+        let r = |seed, pct: [f64; 5]| RunResult {
+            instance: i.clone(),
+            seed,
+            planner: "greedy".into(),
+            accomplished_pct: pct.to_vec(),
+            plan_ms: 1.0,
+            covered: 2,
+            tasks: 20,
+            delivered: 20,
+            sim_wall_ms: 1,
+        };
+        let rows = aggregate(&[
+            r(1, [10.0, 20.0, 30.0, 40.0, 50.0]),
+            r(2, [20.0, 30.0, 40.0, 50.0, 60.0]),
+        ]);
+        assert_eq!(rows.len(), 5);
+        assert_eq!(rows[0].x, 0.06);
+        assert!((rows[0].accomplished_pct - 15.0).abs() < 1e-9);
+        assert_eq!(rows[4].seeds, 2);
+        let mut a = r(1, [1.0, 2.0, 3.0, 4.0, 5.0]);
+        a.instance.sweep = "a".into();
+        let rows = aggregate(&[a]);
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].accomplished_pct, 5.0);
+        assert!(to_csv(&rows).lines().nth(1).unwrap().starts_with("a,0,"));
+    }
+}

@@ -1,0 +1,149 @@
+//! The evaluation harness end to end on one small point (5 UAVs, 2 targets
+//! on a 60 m area): a real Q table from `a2uav-edge analyze`, every
+//! planner, the real ns-3 scenario program (built by `deploy/setup.sh`),
+//! CSV and plots. Also: an ns-3 failure is reported with ns-3's own message.
+//!
+//! Needs `deploy/setup.sh` (ONNX Runtime, the model, ns-3) and the dataset.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::Command;
+
+use a2uav_tests::{TempDir, bin, datasets, model_env, repo};
+
+fn run(args: &[&str]) -> std::process::Output {
+    let mut c = Command::new(bin("a2uav-edge"));
+    c.args(args);
+    for (k, v) in model_env() {
+        c.env(k, v);
+    }
+    c.output().unwrap()
+}
+
+#[test]
+fn one_small_point_runs_every_planner_through_ns3() {
+    let dir = TempDir::new("evaluate");
+    let q = dir.path("q.json");
+    let out = run(&[
+        "analyze",
+        "--dataset",
+        datasets().join("imagenet-sample").to_str().unwrap(),
+        "--scenarios",
+        repo().join("config/scenarios.toml").to_str().unwrap(),
+        "--scenario",
+        "maritime",
+        "--levels",
+        "1,20,40,50,60,80,100",
+        "--out",
+        q.to_str().unwrap(),
+        "--no-cache",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let eval = dir.path("eval");
+    let out = run(&[
+        "evaluate",
+        "--qtable",
+        q.to_str().unwrap(),
+        "--sweep",
+        "point",
+        "--uavs",
+        "5",
+        "--targets",
+        "2",
+        "--area",
+        "60",
+        "--scenario",
+        "maritime",
+        "--seeds",
+        "2",
+        "--tasks",
+        "48",
+        "--opt-time-limit",
+        "10",
+        "--out",
+        eval.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(eval.join("point.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let planners: Vec<&str> = rows.iter().map(|r| r[3]).collect();
+    assert_eq!(
+        planners,
+        ["greedy", "opt", "stba-h", "stba-l", "stba-m"],
+        "{csv}"
+    );
+    for r in &rows {
+        let pct: f64 = r[9].parse().unwrap();
+        assert!((0.0..=100.0).contains(&pct), "{csv}");
+        assert_eq!(r[8], "2", "two seeds: {csv}");
+    }
+    // On a 60 m area both targets are in reach: the best planner gets tasks through.
+    let best = rows
+        .iter()
+        .map(|r| r[9].parse::<f64>().unwrap())
+        .fold(0.0, f64::max);
+    assert!(best > 10.0, "{csv}");
+    for f in ["point.png", "point.svg"] {
+        assert!(std::fs::metadata(eval.join(f)).unwrap().len() > 1000, "{f}");
+    }
+    // Cached: a second run simulates nothing and gives the same table.
+    let again = run(&[
+        "evaluate",
+        "--qtable",
+        q.to_str().unwrap(),
+        "--sweep",
+        "point",
+        "--uavs",
+        "5",
+        "--targets",
+        "2",
+        "--area",
+        "60",
+        "--scenario",
+        "maritime",
+        "--seeds",
+        "2",
+        "--tasks",
+        "48",
+        "--opt-time-limit",
+        "10",
+        "--out",
+        eval.to_str().unwrap(),
+    ]);
+    assert!(again.status.success());
+    assert_eq!(
+        std::fs::read_to_string(eval.join("point.csv")).unwrap(),
+        csv
+    );
+}
+
+#[test]
+fn an_ns3_failure_is_reported_with_its_output() {
+    let dir = TempDir::new("evaluate-bad");
+    let input = dir.path("bad.txt");
+    std::fs::write(&input, "node 0 0 0\nroute 5 0\n").unwrap();
+    let e = a2uav_edge::evaluate::simulate(&a2uav_edge::evaluate::default_ns3_binary(), &input)
+        .unwrap_err();
+    assert!(
+        e.contains("ns-3 failed") && e.contains("unknown node"),
+        "{e}"
+    );
+    let input2 = dir.path("garbage.txt");
+    std::fs::write(&input2, "node 0 0 0\nbanana\n").unwrap();
+    let e = a2uav_edge::evaluate::simulate(&a2uav_edge::evaluate::default_ns3_binary(), &input2)
+        .unwrap_err();
+    assert!(e.contains("cannot parse"), "{e}");
+}

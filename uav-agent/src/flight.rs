@@ -110,18 +110,27 @@ mod tests {
 
     #[test]
     fn flies_straight_at_speed_and_stops_on_the_goal() {
+        // 50 m east at 5 m/s in steps of 1/8 s (exact in binary): 80 steps.
         let mut k = Kinematic::new(Point::new(0.0, 0.0), 5.0, EnergyModel::default());
-        k.go_to(Point::new(30.0, 40.0)); // 50 m: 10 s at 5 m/s
+        k.go_to(Point::new(50.0, 0.0));
         let mut reached_at = None;
         for i in 1..=120 {
-            if k.step(0.1) {
+            if k.step(0.125) {
+                assert!(reached_at.is_none(), "reached twice");
                 reached_at = Some(i);
             }
         }
-        assert_eq!(reached_at, Some(100));
-        assert_eq!(k.position, Point::new(30.0, 40.0));
+        assert_eq!(reached_at, Some(80));
+        assert_eq!(k.position, Point::new(50.0, 0.0));
         assert!(!k.flying());
         assert_eq!(k.velocity, (0.0, 0.0));
+        // Diagonal: 50 m takes 10 s, give or take one step of rounding,
+        // and ends exactly on the goal.
+        let mut k = Kinematic::new(Point::new(0.0, 0.0), 5.0, EnergyModel::default());
+        k.go_to(Point::new(30.0, 40.0));
+        let steps = (1..=200).find(|_| k.step(0.1)).unwrap();
+        assert!((100..=101).contains(&steps), "{steps}");
+        assert_eq!(k.position, Point::new(30.0, 40.0));
     }
 
     #[test]

@@ -316,11 +316,78 @@ pub fn sweep_plot(
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     let time = rows.first().is_some_and(|r| r.sweep == "f");
+    if time {
+        let area = BitMapBackend::new(&png, (900, 560)).into_drawing_area();
+        draw_times(area, rows, title, x_desc)?;
+        let area = SVGBackend::new(&svg, (900, 560)).into_drawing_area();
+        draw_times(area, rows, title, x_desc)?;
+        return Ok(vec![png, svg]);
+    }
     let area = BitMapBackend::new(&png, (900, 560)).into_drawing_area();
     draw_sweep(area, rows, title, x_desc, time)?;
     let area = SVGBackend::new(&svg, (900, 560)).into_drawing_area();
     draw_sweep(area, rows, title, x_desc, time)?;
     Ok(vec![png, svg])
+}
+
+/// Planner time on a log axis (Opt runs into its limit, the others take ms).
+fn draw_times<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    rows: &[crate::sweeps::Row],
+    title: &str,
+    x_desc: &str,
+) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let hi_x = rows.iter().map(|r| r.x).fold(1.0, f64::max);
+    let hi_y = rows.iter().map(|r| r.plan_ms).fold(1.0, f64::max) * 2.0;
+    let lo_y = rows
+        .iter()
+        .map(|r| r.plan_ms)
+        .filter(|v| *v > 0.0)
+        .fold(hi_y, f64::min)
+        / 2.0;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..hi_x * 1.05, (lo_y..hi_y).log_scale())
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("planner time (ms, log)")
+        .draw()
+        .map_err(|e| err(&e))?;
+    let mut planners: Vec<&str> = rows.iter().map(|r| r.planner.as_str()).collect();
+    planners.sort_unstable();
+    planners.dedup();
+    for (i, p) in planners.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        let pts: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r.planner == *p)
+            .map(|r| (r.x, r.plan_ms))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
+            .map_err(|e| err(&e))?
+            .label(p.to_string())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+        chart
+            .draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 3, color.filled())))
+            .map_err(|e| err(&e))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
 }
 
 fn draw_sweep<DB: DrawingBackend>(

@@ -70,7 +70,7 @@ pub struct RunResult {
     pub instance: Instance,
     pub seed: u64,
     pub planner: String,
-    /// Accomplished % at each of [`DELTAS`].
+    /// Accomplished % at each of [`DELTAS`] (empty for sweep `f`).
     pub accomplished_pct: Vec<f64>,
     pub plan_ms: f64,
     pub covered: usize,
@@ -201,7 +201,8 @@ pub fn run_one(
     let covered = f.predictions.iter().filter(|p| p.covered).count();
     let total = o.tasks_per_target * i.targets;
     let (pct, delivered, wall, tasks) = if i.sweep == "f" {
-        (vec![f64::NAN; DELTAS.len()], 0, 0, 0)
+        // Timing only; no scores (and nothing that JSON cannot hold).
+        (Vec::new(), 0, 0, 0)
     } else {
         let tasks = tasks_for(&f, &m, q, o.tasks_per_target, seed)?;
         let net = NetParams {
@@ -329,7 +330,10 @@ pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
         };
         let plan: Vec<f64> = rs.iter().map(|r| r.plan_ms).collect();
         for d in deltas {
-            let v: Vec<f64> = rs.iter().map(|r| r.accomplished_pct[d]).collect();
+            let v: Vec<f64> = rs
+                .iter()
+                .map(|r| r.accomplished_pct.get(d).copied().unwrap_or(f64::NAN))
+                .collect();
             let (m, h) = mean_ci95(&v);
             rows.push(Row {
                 sweep: sweep.clone(),

@@ -44,7 +44,7 @@ fn one_small_point_runs_every_planner_through_ns3() {
         String::from_utf8_lossy(&out.stderr)
     );
     let eval = dir.path("eval");
-    let out = run(&[
+    let args = [
         "evaluate",
         "--qtable",
         q.to_str().unwrap(),
@@ -66,7 +66,8 @@ fn one_small_point_runs_every_planner_through_ns3() {
         "10",
         "--out",
         eval.to_str().unwrap(),
-    ]);
+    ];
+    let out = run(&args);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -100,29 +101,7 @@ fn one_small_point_runs_every_planner_through_ns3() {
         assert!(std::fs::metadata(eval.join(f)).unwrap().len() > 1000, "{f}");
     }
     // Cached: a second run simulates nothing and gives the same table.
-    let again = run(&[
-        "evaluate",
-        "--qtable",
-        q.to_str().unwrap(),
-        "--sweep",
-        "point",
-        "--uavs",
-        "5",
-        "--targets",
-        "2",
-        "--area",
-        "60",
-        "--scenario",
-        "maritime",
-        "--seeds",
-        "2",
-        "--tasks",
-        "48",
-        "--opt-time-limit",
-        "10",
-        "--out",
-        eval.to_str().unwrap(),
-    ]);
+    let again = run(&args);
     assert!(again.status.success());
     assert_eq!(
         std::fs::read_to_string(eval.join("point.csv")).unwrap(),

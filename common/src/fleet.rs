@@ -61,6 +61,20 @@ pub struct QuicSection {
     pub certs: std::path::PathBuf,
 }
 
+impl QuicSection {
+    /// The certificate folder, relative paths taken from the fleet file's folder.
+    pub fn dir(&self, fleet_path: &std::path::Path) -> std::path::PathBuf {
+        if self.certs.is_relative() {
+            fleet_path
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join(&self.certs)
+        } else {
+            self.certs.clone()
+        }
+    }
+}
+
 /// How a UAV's tasks travel to its next hop.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -153,12 +153,7 @@ impl ServeConfig {
             (Some(f), Some(path)) => {
                 let tls = match &f.quic {
                     Some(q) => {
-                        let dir = if q.certs.is_relative() {
-                            path.parent().unwrap_or(Path::new(".")).join(&q.certs)
-                        } else {
-                            q.certs.clone()
-                        };
-                        Some(FleetTls::load(&dir, Identity::Edge).map_err(|e| {
+                        Some(FleetTls::load(&q.dir(path), Identity::Edge).map_err(|e| {
                             anyhow::anyhow!("{}: [quic] certs: {e}", path.display())
                         })?)
                     }

@@ -207,6 +207,17 @@ fn write_report(path: Option<&PathBuf>, report: &Report) {
     }
 }
 
+/// A decoded task as a job, its creation time moved onto the edge clock
+/// (it was stamped on the UAV's).
+fn job(mut task: a2uav_common::uav_to_edge::Task, arrival_us: u64, clocks: &ClockOffsets) -> Job {
+    task.header.created_us = clocks.to_edge_us(task.header.origin_uav, task.header.created_us);
+    Job {
+        header: task.header,
+        payload: task.payload,
+        arrival_us,
+    }
+}
+
 async fn accept_quic(ep: Option<&quinn::Endpoint>) -> Option<quinn::Incoming> {
     match ep {
         Some(e) => e.accept().await,
@@ -225,15 +236,8 @@ async fn quic_frames(
     while let Some(f) = frames.recv().await {
         let arrival_us = now_us();
         match decode(&f.frame, &limits) {
-            Ok(mut task) => {
-                task.header.created_us =
-                    clocks.to_edge_us(task.header.origin_uav, task.header.created_us);
-                let job = Job {
-                    header: task.header,
-                    payload: task.payload,
-                    arrival_us,
-                };
-                if jobs.send(job).await.is_err() {
+            Ok(task) => {
+                if jobs.send(job(task, arrival_us, &clocks)).await.is_err() {
                     return;
                 }
             }
@@ -265,17 +269,9 @@ async fn connection(
             Ok(Some(frame)) => {
                 let arrival_us = now_us();
                 match decode(&frame, &limits) {
-                    Ok(mut task) => {
+                    Ok(task) => {
                         debug!(%peer, origin = task.header.origin_uav, id = task.header.task_id, "task");
-                        // Creation was stamped on the UAV's clock.
-                        task.header.created_us =
-                            clocks.to_edge_us(task.header.origin_uav, task.header.created_us);
-                        let job = Job {
-                            header: task.header,
-                            payload: task.payload,
-                            arrival_us,
-                        };
-                        if jobs.send(job).await.is_err() {
+                        if jobs.send(job(task, arrival_us, &clocks)).await.is_err() {
                             return;
                         }
                     }

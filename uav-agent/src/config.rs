@@ -292,17 +292,10 @@ impl AgentConfig {
         let control = control_config(&s, &fleet, &fleet_path, id, mission.as_ref())?;
         let transport = s.transport.unwrap_or(entry.transport);
         let tls = match &fleet.quic {
-            Some(q) => {
-                let dir = if q.certs.is_relative() {
-                    fleet_path.parent().unwrap_or(Path::new(".")).join(&q.certs)
-                } else {
-                    q.certs.clone()
-                };
-                Some(
-                    FleetTls::load(&dir, Identity::Uav(id))
-                        .map_err(|e| AgentConfigError::Missing(format!("[quic] certs: {e}")))?,
-                )
-            }
+            Some(q) => Some(
+                FleetTls::load(&q.dir(&fleet_path), Identity::Uav(id))
+                    .map_err(|e| AgentConfigError::Missing(format!("[quic] certs: {e}")))?,
+            ),
             None if transport == Transport::Quic => {
                 return Err(AgentConfigError::Missing(format!(
                     "{}: `--transport quic` needs a [quic] section with `certs = \"DIR\"`",

@@ -410,7 +410,7 @@ fn draw_sweep<DB: DrawingBackend>(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
             (a.min(x), b.max(x))
         });
-    let pad = ((hi - lo) * 0.05).max(0.5);
+    let pad = if hi > lo { (hi - lo) * 0.08 } else { 0.5 };
     let y = |r: &crate::sweeps::Row| if time { r.plan_ms } else { r.accomplished_pct };
     let y_max = if time {
         rows.iter().map(y).fold(1.0, f64::max) * 1.2
@@ -437,7 +437,9 @@ fn draw_sweep<DB: DrawingBackend>(
                 .cloned()
                 .unwrap_or_default()
         } else {
-            format!("{x}")
+            // Short ticks: 0.05, not 0.05000000000000001.
+            let t = format!("{x:.3}");
+            t.trim_end_matches('0').trim_end_matches('.').to_string()
         }
     };
     chart

@@ -75,3 +75,60 @@ pub fn load_toml<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, Confi
     })?;
     parse_toml(path, &text)
 }
+
+/// Like [`load_toml`], but a `.json` file is read as JSON (tools write
+/// missions and plans as JSON); the same validation, the same errors.
+pub fn load_toml_or_json<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
+    if path.extension().is_none_or(|e| e != "json") {
+        return load_toml(path);
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let value: T = serde_json::from_str(&text).map_err(|e| ConfigError::Parse {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    value.validate().map_err(|e| ConfigError::Invalid {
+        path: path.to_owned(),
+        field: e.field,
+        message: e.message,
+    })?;
+    Ok(value)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, Deserialize)]
+    struct Small {
+        n: u32,
+    }
+
+    impl Validate for Small {
+        fn validate(&self) -> Result<(), FieldError> {
+            if self.n == 0 {
+                return Err(FieldError::new("n", "expected n > 0"));
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn json_and_toml_load_with_the_same_checks() {
+        let dir = std::env::temp_dir().join(format!("a2uav-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (toml_p, json_p, bad) = (dir.join("a.toml"), dir.join("a.json"), dir.join("b.json"));
+        std::fs::write(&toml_p, "n = 3").unwrap();
+        std::fs::write(&json_p, r#"{"n": 4}"#).unwrap();
+        std::fs::write(&bad, r#"{"n": 0}"#).unwrap();
+        assert_eq!(load_toml_or_json::<Small>(&toml_p).unwrap().n, 3);
+        assert_eq!(load_toml_or_json::<Small>(&json_p).unwrap().n, 4);
+        let e = load_toml_or_json::<Small>(&bad).unwrap_err().to_string();
+        assert!(e.contains("b.json") && e.contains("field `n`"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -61,17 +61,22 @@ pub struct QuicSection {
     pub certs: std::path::PathBuf,
 }
 
+/// A path from the fleet file: relative paths are relative to its folder.
+pub fn beside_fleet(fleet_path: &std::path::Path, p: &std::path::Path) -> std::path::PathBuf {
+    if p.is_relative() {
+        fleet_path
+            .parent()
+            .unwrap_or(std::path::Path::new("."))
+            .join(p)
+    } else {
+        p.to_path_buf()
+    }
+}
+
 impl QuicSection {
-    /// The certificate folder, relative paths taken from the fleet file's folder.
+    /// The certificate folder.
     pub fn dir(&self, fleet_path: &std::path::Path) -> std::path::PathBuf {
-        if self.certs.is_relative() {
-            fleet_path
-                .parent()
-                .unwrap_or(std::path::Path::new("."))
-                .join(&self.certs)
-        } else {
-            self.certs.clone()
-        }
+        beside_fleet(fleet_path, &self.certs)
     }
 }
 
@@ -84,6 +89,16 @@ pub enum Transport {
     Tcp,
     /// One QUIC connection, one stream per task, expired streams reset.
     Quic,
+}
+
+impl MavlinkSection {
+    /// σ's location as the origin of mission positions.
+    pub fn home(&self) -> crate::mission_items::Home {
+        crate::mission_items::Home {
+            lat_deg: self.home[0],
+            lon_deg: self.home[1],
+        }
+    }
 }
 
 /// PX4 SITL's default home (Zürich), a common choice for loopback tests.

@@ -22,6 +22,7 @@ use std::collections::{HashMap, VecDeque};
 use std::fmt;
 use std::io;
 use std::net::SocketAddr;
+use std::path::Path;
 use std::str::FromStr;
 use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
@@ -33,6 +34,7 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tracing::{debug, warn};
 
+use crate::fleet::{MavlinkSection, beside_fleet};
 use crate::mission_protocol::Peer;
 
 /// Where a MAVLink endpoint talks.
@@ -130,6 +132,24 @@ impl SigningKey {
         }
         Ok(Self(Sha256::digest(s.as_bytes()).into()))
     }
+
+    /// The fleet's key from `[mavlink] signing_key_file`; `None` without one.
+    pub fn from_fleet(m: &MavlinkSection, fleet_path: &Path) -> Result<Option<Self>, String> {
+        let Some(f) = &m.signing_key_file else {
+            return Ok(None);
+        };
+        let path = beside_fleet(fleet_path, f);
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            format!(
+                "{}: `mavlink.signing_key_file` {}: {e}",
+                fleet_path.display(),
+                path.display()
+            )
+        })?;
+        Self::parse(&text)
+            .map(Some)
+            .map_err(|e| format!("{}: {e}", path.display()))
+    }
 }
 
 /// A frame that arrived.
@@ -148,6 +168,8 @@ pub struct LinkCounters {
     pub malformed: AtomicU64,
 }
 
+// One per endpoint, never moved around: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 enum Io {
     Udp {
         sock: UdpSocket,
@@ -156,6 +178,8 @@ enum Io {
         last: Mutex<Option<SocketAddr>>,
         /// Frames of the last datagram not yet returned.
         pending: Mutex<VecDeque<Received>>,
+        /// One receive buffer, reused (a datagram may be up to 64 KiB).
+        buf: tokio::sync::Mutex<Vec<u8>>,
     },
     Serial {
         tx: std::sync::mpsc::Sender<(MavHeader, MavMessage)>,
@@ -194,6 +218,7 @@ impl Link {
                 peers: Mutex::default(),
                 last: Mutex::default(),
                 pending: Mutex::default(),
+                buf: tokio::sync::Mutex::new(vec![0; MAX_DATAGRAM]),
             },
             Endpoint::UdpOut(a) => {
                 let any: SocketAddr = if a.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }
@@ -205,6 +230,7 @@ impl Link {
                     peers: Mutex::default(),
                     last: Mutex::default(),
                     pending: Mutex::default(),
+                    buf: tokio::sync::Mutex::new(vec![0; MAX_DATAGRAM]),
                 }
             }
             Endpoint::Serial { path, baud } => open_serial(path, *baud, cfg.clone())?,
@@ -292,6 +318,7 @@ impl Link {
                 peers,
                 last,
                 pending,
+                buf,
                 ..
             } => {
                 if let Some(r) = pending
@@ -301,7 +328,7 @@ impl Link {
                 {
                     return Ok(r);
                 }
-                let mut buf = vec![0u8; MAX_DATAGRAM];
+                let mut buf = buf.lock().await;
                 loop {
                     let (n, addr) = sock.recv_from(&mut buf).await?;
                     let mut got: VecDeque<Received> = self.parse_datagram(&buf[..n], addr).into();

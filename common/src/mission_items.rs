@@ -36,6 +36,16 @@ pub struct Home {
     pub lon_deg: f64,
 }
 
+impl Default for Home {
+    /// [`crate::fleet::DEFAULT_HOME`].
+    fn default() -> Self {
+        Self {
+            lat_deg: crate::fleet::DEFAULT_HOME[0],
+            lon_deg: crate::fleet::DEFAULT_HOME[1],
+        }
+    }
+}
+
 impl Home {
     /// Local metres → (lat·10⁷, lon·10⁷).
     pub fn to_global(self, p: Point) -> (i32, i32) {

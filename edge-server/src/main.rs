@@ -459,21 +459,6 @@ fn parse_random(
     ))
 }
 
-fn load_mission(p: &PathBuf) -> anyhow::Result<a2uav_common::mission::Mission> {
-    use a2uav_common::config::Validate;
-    if p.extension().is_some_and(|e| e == "json") {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-        let m: a2uav_common::mission::Mission =
-            serde_json::from_str(&text).with_context(|| format!("{}", p.display()))?;
-        m.validate()
-            .map_err(|e| anyhow::anyhow!("{}: field `{}`: {}", p.display(), e.field, e.message))?;
-        Ok(m)
-    } else {
-        Ok(a2uav_common::config::load_toml(p)?)
-    }
-}
-
 /// Writes `DIR/PLANNER-uav-ID.plan` for every active UAV of `f`.
 fn write_qgc(
     f: &a2uav_common::formation::Formation,
@@ -527,7 +512,7 @@ fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
     };
     let q = read_table(&a.qtable)?;
     let mission = match (&a.mission, &a.random_mission) {
-        (Some(p), _) => load_mission(p)?,
+        (Some(p), _) => a2uav_common::config::load_toml_or_json(p)?,
         (None, Some(spec)) => parse_random(spec, &q)?,
         (None, None) => {
             anyhow::bail!("give --mission FILE or --random-mission seed=S,uavs=N,targets=M")
@@ -844,7 +829,7 @@ struct ControlLink {
 fn control_link(
     fleet_path: &std::path::Path,
     mavlink: Option<&str>,
-) -> anyhow::Result<(a2uav_common::fleet::Fleet, ControlLink)> {
+) -> anyhow::Result<ControlLink> {
     use a2uav_common::mavlink_link::{Endpoint, SigningKey};
     let fleet: a2uav_common::fleet::Fleet = a2uav_common::config::load_toml(fleet_path)?;
     let section = fleet.mavlink.clone();
@@ -858,40 +843,17 @@ fn control_link(
             fleet_path.display()
         ),
     };
-    let key = match section.as_ref().and_then(|s| s.signing_key_file.clone()) {
-        Some(f) => {
-            let path = if f.is_relative() {
-                fleet_path
-                    .parent()
-                    .unwrap_or(std::path::Path::new("."))
-                    .join(f)
-            } else {
-                f
-            };
-            let text = std::fs::read_to_string(&path).with_context(|| {
-                format!(
-                    "{}: `mavlink.signing_key_file` {}",
-                    fleet_path.display(),
-                    path.display()
-                )
-            })?;
-            Some(SigningKey::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
-        }
+    let key = match &section {
+        Some(m) => SigningKey::from_fleet(m, fleet_path).map_err(anyhow::Error::msg)?,
         None => None,
     };
-    let [lat, lon] = section
-        .as_ref()
-        .map_or(a2uav_common::fleet::DEFAULT_HOME, |s| s.home);
     let link = ControlLink {
         endpoint,
-        home: a2uav_common::mission_items::Home {
-            lat_deg: lat,
-            lon_deg: lon,
-        },
+        home: section.as_ref().map_or_else(Default::default, |s| s.home()),
         altitude_m: section.as_ref().map_or(20.0, |s| s.altitude_m),
         key,
     };
-    Ok((fleet, link))
+    Ok(link)
 }
 
 fn push_command(a: PushArgs) -> anyhow::Result<()> {
@@ -901,7 +863,7 @@ fn push_command(a: PushArgs) -> anyhow::Result<()> {
     let f: a2uav_common::formation::Formation =
         serde_json::from_str(&text).with_context(|| format!("{}", a.plan.display()))?;
     let link = match &a.fleet {
-        Some(p) => control_link(p, a.mavlink.as_deref())?.1,
+        Some(p) => control_link(p, a.mavlink.as_deref())?,
         None => {
             let ep = a
                 .mavlink
@@ -909,10 +871,7 @@ fn push_command(a: PushArgs) -> anyhow::Result<()> {
                 .ok_or_else(|| anyhow::anyhow!("give --fleet FILE or --mavlink udpin:IP:PORT"))?;
             ControlLink {
                 endpoint: ep.parse().map_err(|e| anyhow::anyhow!("--mavlink: {e}"))?,
-                home: a2uav_common::mission_items::Home {
-                    lat_deg: a2uav_common::fleet::DEFAULT_HOME[0],
-                    lon_deg: a2uav_common::fleet::DEFAULT_HOME[1],
-                },
+                home: Default::default(),
                 altitude_m: 20.0,
                 key: None,
             }
@@ -950,20 +909,20 @@ fn push_command(a: PushArgs) -> anyhow::Result<()> {
 
 fn mission_serve(
     m: MissionArgs,
-    mission: &PathBuf,
+    mission: &std::path::Path,
     settings: &ServeSettings,
 ) -> anyhow::Result<a2uav_edge::orchestrate::MissionServe> {
     let fleet_path = settings.fleet.as_ref().ok_or_else(|| {
         anyhow::anyhow!("--mission needs the fleet file (--fleet or `fleet` in edge.toml)")
     })?;
-    let (fleet, link) = control_link(fleet_path, m.mavlink.as_deref())?;
+    let link = control_link(fleet_path, m.mavlink.as_deref())?;
     let qpath = m
         .qtable
         .clone()
         .ok_or_else(|| anyhow::anyhow!("--mission needs --qtable FILE"))?;
     anyhow::ensure!(m.wait_fleet_s > 0.0, "--wait-fleet-s: expected seconds > 0");
     Ok(a2uav_edge::orchestrate::MissionServe {
-        mission: load_mission(mission)?,
+        mission: a2uav_common::config::load_toml_or_json(mission)?,
         q: load_or_analyze(&qpath, m.dataset.as_ref())?,
         endpoint: link.endpoint,
         home: link.home,
@@ -972,7 +931,6 @@ fn mission_serve(
         planner: m.planner,
         milp: a2uav_edge::planner::milp::MilpOptions::default(),
         wait_for_fleet: std::time::Duration::from_secs_f64(m.wait_fleet_s),
-        fleet,
     })
 }
 

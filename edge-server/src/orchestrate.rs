@@ -19,7 +19,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use a2uav_common::events::emit;
-use a2uav_common::fleet::{Fleet, NextHop};
+use a2uav_common::fleet::NextHop;
 use a2uav_common::formation::{Formation, PlanRole};
 use a2uav_common::mavlink_link::{Endpoint, Link, SigningKey};
 use a2uav_common::mission::Mission;
@@ -40,7 +40,6 @@ use crate::serve::{self, ReportRequests, ServeError};
 pub struct MissionServe {
     pub mission: Mission,
     pub q: QTable,
-    pub fleet: Fleet,
     pub endpoint: Endpoint,
     pub home: Home,
     pub altitude_m: f32,

@@ -5,12 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml};
+use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml, load_toml_or_json};
 use std::collections::BTreeMap;
 
-use a2uav_common::fleet::{
-    DEFAULT_HOME, Fleet, MavlinkSection, NextHop, Role, Transport, UavEntry,
-};
+use a2uav_common::fleet::{Fleet, MavlinkSection, NextHop, Role, Transport, UavEntry};
 use a2uav_common::mavlink_link::{Endpoint, SigningKey};
 use a2uav_common::mission::Mission;
 use a2uav_common::mission_items::Home;
@@ -282,7 +280,7 @@ impl AgentConfig {
                 .unwrap_or_default(),
         };
         let mission: Option<Mission> = match &s.mission {
-            Some(p) => Some(load_mission(p)?),
+            Some(p) => Some(load_toml_or_json(p)?),
             None => None,
         };
         let target_scenarios = mission
@@ -346,51 +344,6 @@ impl AgentConfig {
     }
 }
 
-fn load_mission(p: &Path) -> Result<Mission, AgentConfigError> {
-    if p.extension().is_some_and(|e| e == "json") {
-        let text = std::fs::read_to_string(p)
-            .map_err(|e| AgentConfigError::Missing(format!("{}: cannot read: {e}", p.display())))?;
-        let m: Mission = serde_json::from_str(&text)
-            .map_err(|e| AgentConfigError::Missing(format!("{}: {e}", p.display())))?;
-        m.validate().map_err(|e| {
-            AgentConfigError::Missing(format!(
-                "{}: field `{}`: {}",
-                p.display(),
-                e.field,
-                e.message
-            ))
-        })?;
-        Ok(m)
-    } else {
-        Ok(load_toml(p)?)
-    }
-}
-
-/// Reads the fleet's signing key file (relative to the fleet file).
-pub fn signing_key(
-    m: &MavlinkSection,
-    fleet_path: &Path,
-) -> Result<Option<SigningKey>, AgentConfigError> {
-    let Some(f) = &m.signing_key_file else {
-        return Ok(None);
-    };
-    let path = if f.is_relative() {
-        fleet_path.parent().unwrap_or(Path::new(".")).join(f)
-    } else {
-        f.clone()
-    };
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        AgentConfigError::Missing(format!(
-            "{}: `mavlink.signing_key_file` {}: {e}",
-            fleet_path.display(),
-            path.display()
-        ))
-    })?;
-    SigningKey::parse(&text)
-        .map(Some)
-        .map_err(|e| AgentConfigError::Missing(format!("{}: {e}", path.display())))
-}
-
 fn control_config(
     s: &AgentSettings,
     fleet: &Fleet,
@@ -415,10 +368,10 @@ fn control_config(
     let system_id = u8::try_from(id).ok().filter(|&i| i > 0).ok_or_else(|| {
         AgentConfigError::Missing(format!("UAV id {id} is not a MAVLink system id (1..=255)"))
     })?;
-    let section = fleet.mavlink.clone();
-    let [lat, lon] = section.as_ref().map_or(DEFAULT_HOME, |m| m.home);
-    let key = match &section {
-        Some(m) => signing_key(m, fleet_path)?,
+    let section = fleet.mavlink.as_ref();
+    let home = section.map_or_else(Home::default, MavlinkSection::home);
+    let key = match section {
+        Some(m) => SigningKey::from_fleet(m, fleet_path).map_err(AgentConfigError::Missing)?,
         None => None,
     };
     let energy = mission
@@ -431,10 +384,7 @@ fn control_config(
     Ok(Some(ControlConfig {
         endpoint,
         system_id,
-        home: Home {
-            lat_deg: lat,
-            lon_deg: lon,
-        },
+        home,
         key,
         autopilot,
         speed: s.speed.unwrap_or(5.0),

@@ -1,0 +1,127 @@
+//! The QUIC uplink against a real quinn peer: every task is one stream and
+//! arrives whole; a task the next hop has not acknowledged in full by its
+//! deadline (here: a stalled peer that grants 4 KiB per stream and never
+//! reads) is reset and counted `expired_in_flight`.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::time::Duration;
+
+use a2uav_agent::stats::{DropReason, StatsHandle};
+use a2uav_agent::uplink::{QueuedTask, UplinkConfig, Upstream};
+use a2uav_agent::uplink_quic;
+use a2uav_common::CompressionLevel;
+use a2uav_common::clock::now_us;
+use a2uav_common::fleet::NextHop;
+use a2uav_common::quic::{FleetTls, Identity, certs};
+use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
+use tokio::sync::{mpsc, watch};
+
+fn task(seq: u64) -> QueuedTask {
+    let created_us = now_us();
+    QueuedTask {
+        frame: encode(&Task {
+            header: TaskHeader {
+                task_id: seq,
+                origin_uav: 2,
+                target_id: 1,
+                level: CompressionLevel::new(10).unwrap(),
+                created_us,
+                scenario: "all".into(),
+                ground_truth: None,
+            },
+            payload: vec![7; 20_000],
+        }),
+        created_us,
+    }
+}
+
+/// Runs the uplink of UAV 2 against a server that reads streams or not;
+/// returns the stats and the frames the server read.
+async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
+    let dir = std::env::temp_dir().join(format!("a2uav-quic-uplink-{}-{read}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    certs::init(&dir, 1).unwrap();
+    certs::issue(&dir, Identity::Edge, 1).unwrap();
+    certs::issue(&dir, Identity::Uav(2), 1).unwrap();
+    let server = FleetTls::load(&dir, Identity::Edge).unwrap();
+    let mut sc = server.server_config().unwrap();
+    if !read {
+        // A stalled next hop: 4 KiB of credit per stream, never read, so no
+        // 20 kB task can be acknowledged in full.
+        let mut t = a2uav_common::quic::transport_config();
+        t.stream_receive_window(4096u32.into());
+        sc.transport_config(std::sync::Arc::new(t));
+    }
+    let ep = quinn::Endpoint::server(sc, "127.0.0.1:0".parse().unwrap()).unwrap();
+    let addr = ep.local_addr().unwrap();
+    let (got_tx, mut got_rx) = mpsc::unbounded_channel::<usize>();
+    tokio::spawn(async move {
+        let conn = ep.accept().await.unwrap().await.unwrap();
+        let mut held = Vec::new();
+        while let Ok(mut s) = conn.accept_uni().await {
+            if read {
+                let tx = got_tx.clone();
+                tokio::spawn(async move {
+                    if let Ok(b) = s.read_to_end(1 << 20).await {
+                        let _ = tx.send(b.len());
+                    }
+                });
+            } else {
+                held.push(s); // taken, never read
+            }
+        }
+    });
+    let (tx, rx) = mpsc::channel(64);
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (_up_tx, up_rx) = watch::channel(Upstream {
+        addr: addr.to_string(),
+        hop: NextHop::Edge,
+    });
+    let stats = StatsHandle::default();
+    let cfg = UplinkConfig {
+        deadline_us: 300_000,
+        flush: Duration::from_secs(2),
+    };
+    let tls = FleetTls::load(&dir, Identity::Uav(2)).unwrap();
+    let up = tokio::spawn(uplink_quic::run(
+        cfg,
+        tls,
+        up_rx,
+        rx,
+        stop_rx,
+        stats.clone(),
+    ));
+    for i in 0..10 {
+        tx.send(task(i)).await.unwrap();
+    }
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let _ = stop_tx.send(true);
+    drop(tx);
+    up.await.unwrap();
+    let mut read_frames = 0;
+    while got_rx.try_recv().is_ok() {
+        read_frames += 1;
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    (stats.snapshot(), read_frames)
+}
+
+#[tokio::test]
+async fn every_task_is_one_stream_and_arrives_whole() {
+    let (st, read) = run(true).await;
+    assert_eq!(st.sent, 10, "{st:?}");
+    assert_eq!(read, 10);
+    assert_eq!(st.dropped_total(), 0, "{st:?}");
+}
+
+#[tokio::test]
+async fn streams_not_acknowledged_by_the_deadline_are_reset_and_counted() {
+    let (st, _) = run(false).await;
+    assert_eq!(st.sent, 0, "{st:?}");
+    assert_eq!(
+        st.dropped.get(&DropReason::ExpiredInFlight),
+        Some(&10),
+        "{st:?}"
+    );
+}

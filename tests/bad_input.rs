@@ -38,10 +38,21 @@ fn jpeg() -> Vec<u8> {
 }
 
 /// True once the peer has closed the connection.
+/// Whether the peer closed the connection (FIN, or a reset because our
+/// bytes were left unread) within 10 s. A read that times out means the
+/// connection is still open: `false`, so an assertion on it can fail.
 fn closed_by_peer(s: &mut TcpStream) -> bool {
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     let mut b = [0u8; 16];
-    matches!(s.read(&mut b), Ok(0) | Err(_))
+    match s.read(&mut b) {
+        Ok(0) => true,
+        Ok(n) => panic!("the peer answered {n} bytes instead of closing"),
+        Err(e) => match e.kind() {
+            std::io::ErrorKind::ConnectionReset | std::io::ErrorKind::ConnectionAborted => true,
+            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut => false,
+            _ => panic!("unexpected read error: {e}"),
+        },
+    }
 }
 
 fn report(edge: &mut Daemon) -> Value {

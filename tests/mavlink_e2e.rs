@@ -184,9 +184,22 @@ fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
         let done = a.wait_event("generation_done", Duration::from_secs(60));
         assert_eq!(done["generated"], TASKS);
     }
-    // Let the last tasks drain through the relays, then stop the fleet.
-    std::thread::sleep(Duration::from_secs(2));
-    for (id, a) in agents.iter_mut() {
+    // Stop the fleet leaves first: an agent's SIGTERM flushes its queue to a
+    // next hop that is still up, so the last tasks drain without waiting on
+    // a timer.
+    let depth = |mut id: u64| {
+        let mut d = 0;
+        while let Some(hop) = planned[&id]["next_hop"].as_u64() {
+            id = hop;
+            d += 1;
+            assert!(d <= IDS.len(), "the plan's tree has a cycle: {plan}");
+        }
+        d
+    };
+    let mut order: Vec<u32> = agents.keys().copied().collect();
+    order.sort_by_key(|id| std::cmp::Reverse(depth(u64::from(*id))));
+    for id in order {
+        let a = agents.get_mut(&id).unwrap();
         assert!(a.terminate(Duration::from_secs(15)).success(), "UAV {id}");
     }
     assert!(edge.terminate(Duration::from_secs(30)).success());

@@ -1,9 +1,12 @@
 //! QUIC bad input against a real edge (`serve` with a fleet CA): peers with
 //! an expired certificate, a certificate from another CA, or frames whose
 //! origin does not route through them; streams that end mid-frame or run
-//! past the frame limit. Each is refused with a logged reason; after a bad
-//! stream a good one on the same connection still gets through, and a peer
-//! that speaks for a UAV it does not relay is disconnected.
+//! past the frame limit. Each is refused with a logged reason and counted by
+//! reason in the report; an oversize frame's sender always learns of the
+//! refusal (STOP_SENDING with `STOP_REFUSED`); after a bad stream a good one
+//! on the same connection still gets through, and a peer that speaks for a
+//! UAV it does not relay is disconnected. No step waits on a timer: each
+//! waits on the peer's answer.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -12,7 +15,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::quic::{FleetTls, Identity, certs};
+use a2uav_common::quic::{FleetTls, Identity, STOP_REFUSED, certs};
 use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
 use a2uav_tests::{TempDir, start_edge};
 use serde_json::Value;
@@ -39,6 +42,46 @@ fn frame(origin: u32, id: u64, payload: usize) -> Vec<u8> {
     })
 }
 
+/// What the sender of one stream learns.
+#[derive(Debug, PartialEq, Eq)]
+enum Sent {
+    /// The receiver's QUIC stack acknowledged every byte and the end.
+    Accepted,
+    /// The receiver stopped the stream with this code.
+    Stopped(u32),
+    /// The connection is gone.
+    ConnectionClosed(String),
+}
+
+/// Sends one stream and waits for the receiver's answer (an event, not a
+/// timer: the 10 s bound only turns a hang into a failure).
+async fn send(conn: &quinn::Connection, bytes: &[u8]) -> Sent {
+    let answer = async {
+        let mut s = match conn.open_uni().await {
+            Ok(s) => s,
+            Err(e) => return Sent::ConnectionClosed(e.to_string()),
+        };
+        match s.write_all(bytes).await {
+            Ok(()) => {}
+            Err(quinn::WriteError::Stopped(code)) => {
+                return Sent::Stopped(u32::try_from(code.into_inner()).unwrap());
+            }
+            Err(e) => return Sent::ConnectionClosed(e.to_string()),
+        }
+        if let Err(e) = s.finish() {
+            return Sent::ConnectionClosed(e.to_string());
+        }
+        match s.stopped().await {
+            Ok(None) => Sent::Accepted,
+            Ok(Some(code)) => Sent::Stopped(u32::try_from(code.into_inner()).unwrap()),
+            Err(e) => Sent::ConnectionClosed(e.to_string()),
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(10), answer)
+        .await
+        .expect("the edge neither took nor refused the stream")
+}
+
 async fn connect(certs: &Path, me: u32, edge: SocketAddr) -> Result<quinn::Connection, String> {
     let tls = FleetTls::load(certs, Identity::Uav(me)).map_err(|e| e.to_string())?;
     let mut ep = quinn::Endpoint::client("127.0.0.1:0".parse().unwrap()).unwrap();
@@ -50,23 +93,8 @@ async fn connect(certs: &Path, me: u32, edge: SocketAddr) -> Result<quinn::Conne
         .map_err(|e| e.to_string())?;
     // The server checks the client certificate after the client thinks it is
     // done: a refused client sees its first stream fail.
-    let mut s = conn.open_uni().await.map_err(|e| e.to_string())?;
-    s.write_all(&frame(me, 0, 10))
-        .await
-        .map_err(|e| e.to_string())?;
-    s.finish().map_err(|e| e.to_string())?;
-    match tokio::time::timeout(Duration::from_secs(3), s.stopped()).await {
-        Ok(Ok(None)) => Ok(conn),
-        other => Err(format!("{other:?}")),
-    }
-}
-
-async fn send(conn: &quinn::Connection, bytes: &[u8]) -> Result<(), String> {
-    let mut s = conn.open_uni().await.map_err(|e| e.to_string())?;
-    s.write_all(bytes).await.map_err(|e| e.to_string())?;
-    s.finish().map_err(|e| e.to_string())?;
-    match tokio::time::timeout(Duration::from_secs(3), s.stopped()).await {
-        Ok(Ok(None)) => Ok(()),
+    match send(&conn, &frame(me, 0, 10)).await {
+        Sent::Accepted => Ok(conn),
         other => Err(format!("{other:?}")),
     }
 }
@@ -110,34 +138,59 @@ fn bad_quic_peers_and_streams_are_refused_and_good_ones_pass() {
         );
 
         let conn = connect(&certs_dir, 3, addr).await.expect("valid UAV 3");
-        // A stream that ends mid-frame: read whole by QUIC, refused by the check.
+        // A stream that ends mid-frame: its bytes all arrive (nothing for the
+        // edge to stop), and the edge's check refuses it.
         let f = frame(3, 2, 100);
-        send(&conn, &f[..f.len() / 2])
-            .await
-            .expect("the bytes themselves arrive");
-        // A stream longer than the limit (payload 16 KiB > 4 KiB) is stopped.
-        assert!(
-            send(&conn, &frame(3, 3, 16_384)).await.is_err(),
+        assert_eq!(send(&conn, &f[..f.len() / 2]).await, Sent::Accepted);
+        // A header declaring a 16 KiB payload (limit 4 KiB) is stopped before
+        // the sender can complete it: a protocol property, not a race (the
+        // edge's stream window is the payload limit and it reads the header
+        // first; see `quic::STOP_REFUSED`).
+        assert_eq!(
+            send(&conn, &frame(3, 3, 16_384)).await,
+            Sent::Stopped(STOP_REFUSED),
             "oversize frame"
         );
-        // The connection still carries good frames.
-        send(&conn, &frame(3, 4, 10))
+        // A frame at the limit is longer than the edge's stream window and
+        // still arrives: the edge grants credit as it reads.
+        assert_eq!(send(&conn, &frame(3, 4, 4096)).await, Sent::Accepted);
+        // The connection still carries small good frames.
+        assert_eq!(send(&conn, &frame(3, 5, 10)).await, Sent::Accepted);
+        // UAV 4's frames do not route through UAV 3: the edge closes the
+        // connection with STOP_REFUSED (what the spoofing stream itself
+        // sees depends on which packet arrives first, so only the close is
+        // asserted).
+        let _ = send(&conn, &frame(4, 6, 10)).await;
+        let closed = tokio::time::timeout(Duration::from_secs(10), conn.closed())
             .await
-            .expect("good frame after bad ones");
-        // UAV 4's frames do not route through UAV 3: the connection is closed.
-        let _ = send(&conn, &frame(4, 5, 10)).await;
-        tokio::time::sleep(Duration::from_millis(300)).await;
+            .expect("the edge did not close the spoofing connection");
+        match closed {
+            quinn::ConnectionError::ApplicationClosed(c) => {
+                assert_eq!(c.error_code, STOP_REFUSED.into(), "{c:?}");
+            }
+            other => panic!("closed for another reason: {other:?}"),
+        }
         assert!(
-            send(&conn, &frame(3, 6, 10)).await.is_err(),
+            matches!(
+                send(&conn, &frame(3, 7, 10)).await,
+                Sent::ConnectionClosed(_)
+            ),
             "a spoofing peer is disconnected"
         );
-        conn.close(0u32.into(), b"done");
     });
     assert!(edge.terminate(Duration::from_secs(30)).success());
     let report: Value = edge.events_named("report").pop().unwrap();
-    // Two good frames of UAV 3 arrived (the probe in `connect` and the last one).
-    assert_eq!(report["overall"]["delivered"], 2, "{report}");
-    assert_eq!(report["per_uav"]["3"]["delivered"], 2);
+    // Three good frames of UAV 3 arrived (the probe in `connect`, the one at
+    // the limit and the small one); nothing of UAV 4.
+    assert_eq!(report["overall"]["delivered"], 3, "{report}");
+    assert_eq!(report["per_uav"]["3"]["delivered"], 3);
+    assert!(report["per_uav"].get("4").is_none(), "{report}");
+    // Each refusal once, by reason.
+    assert_eq!(
+        report["quic_refusals"],
+        serde_json::json!({"handshake": 2, "too_long": 1, "malformed": 1, "wrong_origin": 1}),
+        "{report}"
+    );
     let log = edge.log_text();
     for reason in [
         "QUIC handshake refused",
@@ -147,5 +200,5 @@ fn bad_quic_peers_and_streams_are_refused_and_good_ones_pass() {
     ] {
         assert!(log.contains(reason), "edge log lacks {reason:?}:\n{log}");
     }
-    assert!(report["bad_connections"].as_u64().unwrap() >= 5, "{report}");
+    assert_eq!(report["bad_connections"], 5, "{report}");
 }

@@ -27,7 +27,7 @@ use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
 
 use crate::fleet::NextHop;
-use crate::uav_to_edge::{Limits, check, peek_route};
+use crate::uav_to_edge::{FrameError, Limits, check, peek_route};
 
 use rustls::pki_types::pem::PemObject;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};
@@ -38,7 +38,52 @@ pub const ALPN: &[u8] = b"a2uav-tasks/1";
 /// Stream error code: the task's deadline passed in flight.
 pub const RESET_EXPIRED: u32 = 1;
 /// Stream error code: the receiver refused the frame (too large, malformed, wrong origin).
+///
+/// A frame whose header declares a payload over the receiver's limit is
+/// always refused with this code *before its sender can complete it*: the
+/// receiver advertises a per-stream window of at most `max_payload` bytes
+/// ([`stream_window`]) and consumes only the bytes [`check`] asks for, so
+/// it has granted at most `max_payload` + (header bytes read) of credit when
+/// it decides, fewer than such a frame holds. The sender's `write_all`
+/// therefore ends in `WriteError::Stopped(STOP_REFUSED)`, never in success.
 pub const STOP_REFUSED: u32 = 2;
+
+/// Why a QUIC peer or one of its streams was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Refusal {
+    /// The TLS handshake failed (expired certificate, another CA, no certificate).
+    Handshake,
+    /// The certificate is valid but names no UAV (e.g. the edge's own).
+    NotFleetUav,
+    /// The frame's header declares more than the frame limit; stream stopped.
+    TooLong,
+    /// The stream ended mid-frame or held a malformed frame.
+    Malformed,
+    /// Bytes after a whole frame.
+    TrailingBytes,
+    /// The frame's origin does not route through the peer; connection closed.
+    WrongOrigin,
+}
+
+impl Refusal {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Handshake => "handshake",
+            Self::NotFleetUav => "not_fleet_uav",
+            Self::TooLong => "too_long",
+            Self::Malformed => "malformed",
+            Self::TrailingBytes => "trailing_bytes",
+            Self::WrongOrigin => "wrong_origin",
+        }
+    }
+}
+
+impl fmt::Display for Refusal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
 
 /// Who a certificate belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -174,6 +219,19 @@ pub fn transport_config() -> quinn::TransportConfig {
     t
 }
 
+/// quinn's default per-stream receive window (1.25 MB: 100 ms at 100 Mbit/s).
+const DEFAULT_STREAM_WINDOW: u64 = 1_250_000;
+
+/// The per-stream receive window a task receiver advertises: quinn's default,
+/// but never more than the payload limit, so that an oversize frame cannot
+/// be sent in full before the receiver has read its header (see
+/// [`STOP_REFUSED`]). Legal frames longer than the window still arrive; their
+/// tail waits for the credit the receiver grants as it reads.
+pub fn stream_window(limits: &Limits) -> quinn::VarInt {
+    let w = (limits.max_payload as u64).clamp(1, DEFAULT_STREAM_WINDOW);
+    quinn::VarInt::from_u64(w).unwrap_or(quinn::VarInt::from_u32(1 << 20))
+}
+
 impl FleetTls {
     /// Loads `dir/ca.pem` and this identity's `dir/<stem>.pem` / `.key`.
     pub fn load(dir: &Path, me: Identity) -> Result<Self, TlsError> {
@@ -205,8 +263,9 @@ impl FleetTls {
         })
     }
 
-    /// A server that requires a client certificate from the fleet CA.
-    pub fn server_config(&self) -> Result<quinn::ServerConfig, TlsError> {
+    /// A server that requires a client certificate from the fleet CA and
+    /// receives task frames within `limits` (which set its stream window).
+    pub fn server_config(&self, limits: &Limits) -> Result<quinn::ServerConfig, TlsError> {
         install_crypto_provider();
         let verifier = rustls::server::WebPkiClientVerifier::builder(self.roots.clone())
             .build()
@@ -219,7 +278,9 @@ impl FleetTls {
         let q = quinn::crypto::rustls::QuicServerConfig::try_from(tls)
             .map_err(|e| TlsError::Config(e.to_string()))?;
         let mut cfg = quinn::ServerConfig::with_crypto(Arc::new(q));
-        cfg.transport_config(Arc::new(transport_config()));
+        let mut t = transport_config();
+        t.stream_receive_window(stream_window(limits));
+        cfg.transport_config(Arc::new(t));
         Ok(cfg)
     }
 
@@ -326,16 +387,85 @@ pub struct QuicFrame {
 }
 
 /// Something a peer did wrong (counted by the caller, logged here).
-pub type OnRefused = Arc<dyn Fn() + Send + Sync>;
+pub type OnRefused = Arc<dyn Fn(Refusal) + Send + Sync>;
+
+/// How reading one task stream went wrong.
+#[derive(Debug)]
+enum StreamEnd {
+    /// The peer reset the stream (an expired task) or the connection ended.
+    Gone(quinn::ReadError),
+    /// The frame is bad. `finished`: the peer had already ended the stream
+    /// (all its bytes were received), so there is nothing to stop.
+    Refused {
+        why: Refusal,
+        error: Option<FrameError>,
+        finished: bool,
+    },
+}
+
+/// Reads one task frame from a stream, consuming no byte beyond what
+/// [`check`] asks for: the header's lengths are checked against `limits`
+/// before any payload byte is read or allocated, and before the receiver has
+/// granted the credit an oversize frame would need. The stream must end
+/// right after the frame.
+async fn read_frame(stream: &mut quinn::RecvStream, limits: &Limits) -> Result<Vec<u8>, StreamEnd> {
+    let mut buf = Vec::new();
+    loop {
+        match check(&buf, limits) {
+            Ok(_) => {
+                return match stream.read_chunk(1, true).await {
+                    Ok(None) => Ok(buf),
+                    Ok(Some(_)) => Err(StreamEnd::Refused {
+                        why: Refusal::TrailingBytes,
+                        error: None,
+                        finished: false,
+                    }),
+                    Err(e) => Err(StreamEnd::Gone(e)),
+                };
+            }
+            Err(FrameError::Incomplete { needed }) => {
+                // `needed` is bounded by the limits `check` has just applied.
+                buf.reserve_exact(needed - buf.len());
+                match stream.read_chunk(needed - buf.len(), true).await {
+                    Ok(Some(c)) => buf.extend_from_slice(&c.bytes),
+                    Ok(None) => {
+                        return Err(StreamEnd::Refused {
+                            why: Refusal::Malformed,
+                            error: Some(FrameError::Incomplete { needed }),
+                            finished: true,
+                        });
+                    }
+                    Err(e) => return Err(StreamEnd::Gone(e)),
+                }
+            }
+            Err(e @ (FrameError::PayloadTooLarge { .. } | FrameError::ScenarioTooLong { .. })) => {
+                return Err(StreamEnd::Refused {
+                    why: Refusal::TooLong,
+                    error: Some(e),
+                    finished: false,
+                });
+            }
+            Err(e) => {
+                return Err(StreamEnd::Refused {
+                    why: Refusal::Malformed,
+                    error: Some(e),
+                    finished: false,
+                });
+            }
+        }
+    }
+}
 
 /// Serves one incoming connection until it closes: the handshake (the
 /// certificate chain was checked by rustls against the fleet CA), the
-/// peer's UAV id, then one task frame per unidirectional stream. A stream
-/// that is too long is stopped, one that ends mid-frame or holds a
-/// malformed frame is dropped, one from a hop not allowed to carry its
-/// origin is refused: each logged with the reason, the other streams of the
-/// connection unaffected; a frame whose origin the peer may not carry
-/// closes the connection.
+/// peer's UAV id, then one task frame per unidirectional stream. A frame
+/// whose header declares more than the limits is stopped with
+/// [`STOP_REFUSED`] before its sender can complete it; one that ends
+/// mid-frame, holds a malformed frame or trailing bytes is refused (and
+/// stopped, if the peer is still sending): each logged with the reason and
+/// reported through `refused` before any stop goes out, the other streams of
+/// the connection unaffected; a frame whose origin the peer may not carry
+/// closes the connection with [`STOP_REFUSED`].
 pub async fn receive(
     incoming: quinn::Incoming,
     limits: Limits,
@@ -348,7 +478,7 @@ pub async fn receive(
         Ok(c) => c,
         Err(e) => {
             warn!(%remote, error = %e, "QUIC handshake refused");
-            refused();
+            refused(Refusal::Handshake);
             return;
         }
     };
@@ -357,13 +487,11 @@ pub async fn receive(
         Ok(Identity::Edge) | Err(_) => {
             warn!(%remote, "QUIC peer is not a UAV of the fleet; closing");
             conn.close(STOP_REFUSED.into(), b"not a fleet UAV");
-            refused();
+            refused(Refusal::NotFleetUav);
             return;
         }
     };
     info!(%remote, uav = peer, "QUIC child connected");
-    // A frame is the fixed header (< 100 bytes), the scenario name and the payload.
-    let max = limits.max_payload + limits.max_scenario + 256;
     loop {
         let mut stream = match conn.accept_uni().await {
             Ok(s) => s,
@@ -375,40 +503,42 @@ pub async fn receive(
         let (out, routes, refused) = (out.clone(), routes.clone(), refused.clone());
         let conn2 = conn.clone();
         tokio::spawn(async move {
-            let buf = match stream.read_to_end(max).await {
+            let buf = match read_frame(&mut stream, &limits).await {
                 Ok(b) => b,
-                Err(quinn::ReadToEndError::TooLong) => {
-                    warn!(
-                        uav = peer,
-                        max, "task stream longer than the frame limit; stopped"
-                    );
-                    let _ = stream.stop(STOP_REFUSED.into());
-                    refused();
+                Err(StreamEnd::Refused {
+                    why,
+                    error,
+                    finished,
+                }) => {
+                    let error = error.map(|e| e.to_string()).unwrap_or_default();
+                    match why {
+                        Refusal::TooLong => warn!(
+                            uav = peer,
+                            max_payload = limits.max_payload,
+                            %error,
+                            "task stream longer than the frame limit; stopped"
+                        ),
+                        Refusal::TrailingBytes => {
+                            warn!(uav = peer, "trailing bytes after the frame; refused");
+                        }
+                        _ => {
+                            warn!(uav = peer, %error, "malformed or truncated task frame; refused")
+                        }
+                    }
+                    // Counted before the stop goes out, so a sender that sees
+                    // STOP_REFUSED can rely on the refusal being on record.
+                    refused(why);
+                    if !finished {
+                        let _ = stream.stop(STOP_REFUSED.into());
+                    }
                     return;
                 }
-                Err(e) => {
+                Err(StreamEnd::Gone(e)) => {
                     // Reset by the sender (an expired task) or connection lost.
                     debug!(uav = peer, reason = %e, "task stream ended early");
                     return;
                 }
             };
-            match check(&buf, &limits) {
-                Ok(n) if n == buf.len() => {}
-                Ok(_) => {
-                    warn!(
-                        uav = peer,
-                        bytes = buf.len(),
-                        "trailing bytes after the frame; refused"
-                    );
-                    refused();
-                    return;
-                }
-                Err(e) => {
-                    warn!(uav = peer, bytes = buf.len(), error = %e, "malformed or truncated task frame; refused");
-                    refused();
-                    return;
-                }
-            }
             let Some((origin, task_id, created_us)) = peek_route(&buf) else {
                 return;
             };
@@ -420,7 +550,7 @@ pub async fn receive(
                     origin,
                     "frame's origin does not route through this peer; refused, connection closed"
                 );
-                refused();
+                refused(Refusal::WrongOrigin);
                 conn2.close(STOP_REFUSED.into(), b"origin does not route through you");
                 return;
             }
@@ -556,7 +686,7 @@ mod tests {
         certs::issue(&dir, Identity::Uav(12), 30).unwrap();
         let tls = FleetTls::load(&dir, Identity::Uav(12)).unwrap();
         assert_eq!(Identity::from_cert(&tls.chain[0]), Ok(Identity::Uav(12)));
-        assert!(tls.server_config().is_ok() && tls.client_config().is_ok());
+        assert!(tls.server_config(&Limits::default()).is_ok() && tls.client_config().is_ok());
         // Loading someone else's identity from these files is refused.
         std::fs::copy(dir.join("uav-12.pem"), dir.join("uav-13.pem")).unwrap();
         std::fs::copy(dir.join("uav-12.key"), dir.join("uav-13.key")).unwrap();

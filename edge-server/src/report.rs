@@ -11,6 +11,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use a2uav_common::deadline::{DeadlineMode, on_time};
+use a2uav_common::quic::Refusal;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
@@ -116,6 +117,7 @@ pub struct Accounting {
     arrival: Histogram<u64>,
     completion: Histogram<u64>,
     bad_connections: u64,
+    quic_refusals: BTreeMap<Refusal, u64>,
 }
 
 /// A snapshot, as written to JSON.
@@ -133,8 +135,11 @@ pub struct Report {
     pub arrival_latency: Latency,
     /// Creation → end of inference.
     pub completion_latency: Latency,
-    /// Connections closed because the peer sent a malformed frame.
+    /// Connections closed because the peer sent a malformed frame, plus
+    /// QUIC handshakes and streams refused.
     pub bad_connections: u64,
+    /// The QUIC refusals among those, by reason (`too_long`, `handshake`, …).
+    pub quic_refusals: BTreeMap<Refusal, u64>,
 }
 
 impl Accounting {
@@ -154,6 +159,7 @@ impl Accounting {
             arrival: hist(),
             completion: hist(),
             bad_connections: 0,
+            quic_refusals: BTreeMap::new(),
         }
     }
 
@@ -181,6 +187,12 @@ impl Accounting {
         self.bad_connections += 1;
     }
 
+    /// A QUIC handshake or stream refused (see [`Refusal`]).
+    pub fn quic_refused(&mut self, why: Refusal) {
+        self.bad_connections += 1;
+        *self.quic_refusals.entry(why).or_default() += 1;
+    }
+
     pub fn report(&self) -> Report {
         Report {
             deadline_ms: self.deadline_us as f64 / 1000.0,
@@ -193,6 +205,7 @@ impl Accounting {
             arrival_latency: summarize(&self.arrival),
             completion_latency: summarize(&self.completion),
             bad_connections: self.bad_connections,
+            quic_refusals: self.quic_refusals.clone(),
         }
     }
 }
@@ -262,6 +275,14 @@ impl Report {
         }
         if self.bad_connections > 0 {
             let _ = writeln!(s, "bad connections closed: {}", self.bad_connections);
+        }
+        if !self.quic_refusals.is_empty() {
+            let by: Vec<String> = self
+                .quic_refusals
+                .iter()
+                .map(|(why, n)| format!("{why} {n}"))
+                .collect();
+            let _ = writeln!(s, "QUIC refusals: {}", by.join(", "));
         }
         s
     }

@@ -109,10 +109,12 @@ pub async fn run(
     // With a fleet CA, QUIC on the same port (UDP) feeds the same workers.
     let quic = match &cfg.tls {
         Some(tls) => {
-            let server = tls.server_config().map_err(|e| ServeError::Bind {
-                addr: format!("{local} (QUIC)"),
-                source: std::io::Error::other(e.to_string()),
-            })?;
+            let server = tls
+                .server_config(&cfg.limits)
+                .map_err(|e| ServeError::Bind {
+                    addr: format!("{local} (QUIC)"),
+                    source: std::io::Error::other(e.to_string()),
+                })?;
             let ep = quinn::Endpoint::server(server, local).map_err(|source| ServeError::Bind {
                 addr: format!("{local} (UDP, QUIC)"),
                 source,
@@ -131,7 +133,7 @@ pub async fn run(
     ));
     let refused: OnRefused = {
         let acc = accounting.clone();
-        Arc::new(move || lock(&acc).bad_connection())
+        Arc::new(move |why| lock(&acc).quic_refused(why))
     };
     emit(
         "listening",

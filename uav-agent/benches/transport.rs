@@ -89,7 +89,7 @@ async fn sink(kind: Kind) -> (SocketAddr, mpsc::Receiver<u64>) {
         Kind::Quic => {
             let tls = FleetTls::load(&certs_dir(), Identity::Edge).expect("tls");
             let ep = quinn::Endpoint::server(
-                tls.server_config().expect("server"),
+                tls.server_config(&Limits::default()).expect("server"),
                 "127.0.0.1:0".parse().expect("addr"),
             )
             .expect("endpoint");
@@ -100,7 +100,7 @@ async fn sink(kind: Kind) -> (SocketAddr, mpsc::Receiver<u64>) {
                     let _ = tx.send(now_us().saturating_sub(f.created_us)).await;
                 }
             });
-            let refused: OnRefused = std::sync::Arc::new(|| panic!("refused"));
+            let refused: OnRefused = std::sync::Arc::new(|why| panic!("refused: {why}"));
             tokio::spawn(async move {
                 while let Some(inc) = ep.accept().await {
                     tokio::spawn(receive(
@@ -160,7 +160,7 @@ async fn relay_to(kind: Kind, to: SocketAddr) -> SocketAddr {
         Kind::Quic => {
             let tls = FleetTls::load(&certs_dir(), Identity::Uav(1)).expect("tls");
             let ep = quinn::Endpoint::server(
-                tls.server_config().expect("server"),
+                tls.server_config(&Limits::default()).expect("server"),
                 "127.0.0.1:0".parse().expect("addr"),
             )
             .expect("endpoint");

@@ -61,7 +61,7 @@ pub async fn accept_quic(
     let (frames_tx, mut frames_rx) = mpsc::channel::<QuicFrame>(64);
     let refused: OnRefused = {
         let stats = stats.clone();
-        Arc::new(move || stats.update(|s| s.bad_child_connections += 1))
+        Arc::new(move |_why| stats.update(|s| s.bad_child_connections += 1))
     };
     {
         let stats = stats.clone();

@@ -207,7 +207,7 @@ pub async fn run(
     let relay_quic = match &cfg.tls {
         Some(tls) => {
             let server = tls
-                .server_config()
+                .server_config(&cfg.limits)
                 .map_err(|e| RunError::Source(e.to_string()))?;
             let ep = quinn::Endpoint::server(server, local).map_err(|source| RunError::Bind {
                 addr: format!("{local} (UDP, QUIC)"),

@@ -5,9 +5,10 @@
 //! them against the edge's report, so a task can never silently vanish.
 
 use std::collections::BTreeMap;
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::Arc;
 
 use serde::Serialize;
+use tokio::sync::watch;
 
 /// Why a task was dropped at this UAV.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
@@ -45,13 +46,31 @@ impl AgentStats {
     }
 }
 
-/// Shared, cheaply cloned handle to the counters.
-#[derive(Clone, Debug, Default)]
-pub struct StatsHandle(Arc<Mutex<AgentStats>>);
+/// Shared, cheaply cloned handle to the counters. Every update is an event
+/// that [`StatsHandle::wait_for`] can wait on, so callers (and tests)
+/// synchronise on what happened, not on a timer.
+#[derive(Clone, Debug)]
+pub struct StatsHandle(Arc<watch::Sender<AgentStats>>);
+
+impl Default for StatsHandle {
+    fn default() -> Self {
+        Self(Arc::new(watch::Sender::new(AgentStats::default())))
+    }
+}
 
 impl StatsHandle {
     pub fn update(&self, f: impl FnOnce(&mut AgentStats)) {
-        f(&mut self.0.lock().unwrap_or_else(PoisonError::into_inner));
+        self.0.send_modify(f);
+    }
+
+    /// Waits until the counters satisfy `done` and returns them then.
+    pub async fn wait_for(&self, mut done: impl FnMut(&AgentStats) -> bool) -> AgentStats {
+        let mut rx = self.0.subscribe();
+        match rx.wait_for(|s| done(s)).await {
+            Ok(s) => s.clone(),
+            // The sender lives in `self`, so the channel cannot close here.
+            Err(_) => self.snapshot(),
+        }
     }
 
     pub fn drop_task(&self, reason: DropReason) {
@@ -59,9 +78,6 @@ impl StatsHandle {
     }
 
     pub fn snapshot(&self) -> AgentStats {
-        self.0
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone()
+        self.0.borrow().clone()
     }
 }

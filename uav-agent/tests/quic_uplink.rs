@@ -14,7 +14,7 @@ use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
 use a2uav_common::fleet::NextHop;
 use a2uav_common::quic::{FleetTls, Identity, certs};
-use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
+use a2uav_common::uav_to_edge::{Limits, Task, TaskHeader, encode};
 use tokio::sync::{mpsc, watch};
 
 fn task(seq: u64) -> QueuedTask {
@@ -45,7 +45,7 @@ async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
     certs::issue(&dir, Identity::Edge, 1).unwrap();
     certs::issue(&dir, Identity::Uav(2), 1).unwrap();
     let server = FleetTls::load(&dir, Identity::Edge).unwrap();
-    let mut sc = server.server_config().unwrap();
+    let mut sc = server.server_config(&Limits::default()).unwrap();
     if !read {
         // A stalled next hop: 4 KiB of credit per stream, never read, so no
         // 20 kB task can be acknowledged in full.
@@ -95,11 +95,27 @@ async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
     for i in 0..10 {
         tx.send(task(i)).await.unwrap();
     }
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    // Stop once every task has reached its end (an event, not a timer; the
+    // bound only turns a hang into a failure): read whole by the server, or
+    // reset by the uplink and counted.
+    let mut read_frames = 0;
+    let settled = async {
+        if read {
+            while read_frames < 10 {
+                let len = got_rx.recv().await.expect("server gone");
+                assert_eq!(len, task(0).frame.len(), "a stream held one whole task");
+                read_frames += 1;
+            }
+        }
+        stats.wait_for(|s| s.sent + s.dropped_total() == 10).await
+    };
+    let st = tokio::time::timeout(Duration::from_secs(20), settled)
+        .await
+        .unwrap_or_else(|_| panic!("tasks did not settle: {:?}", stats.snapshot()));
+    assert_eq!(st.sent + st.dropped_total(), 10);
     let _ = stop_tx.send(true);
     drop(tx);
     up.await.unwrap();
-    let mut read_frames = 0;
     while got_rx.try_recv().is_ok() {
         read_frames += 1;
     }

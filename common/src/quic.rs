@@ -732,4 +732,56 @@ mod tests {
             .to_string();
         assert!(e.contains("certs init"), "{e}");
     }
+
+    /// The half of the [`STOP_REFUSED`] guarantee that lives in the
+    /// transport: a receiver that has read nothing has granted exactly its
+    /// stream window, which is at most the payload limit, so a sender of an
+    /// oversize frame cannot hand over more than that. (The other half,
+    /// reading only the header before deciding, is `read_frame`.)
+    #[tokio::test]
+    async fn an_unread_stream_takes_no_more_than_the_window() {
+        let dir = scratch("window");
+        certs::init(&dir, 1).unwrap();
+        certs::issue(&dir, Identity::Edge, 1).unwrap();
+        certs::issue(&dir, Identity::Uav(3), 1).unwrap();
+        let limits = Limits {
+            max_payload: 4096,
+            max_scenario: 64,
+        };
+        assert_eq!(stream_window(&limits).into_inner(), 4096);
+        let server = FleetTls::load(&dir, Identity::Edge).unwrap();
+        let ep = quinn::Endpoint::server(
+            server.server_config(&limits).unwrap(),
+            "127.0.0.1:0".parse().unwrap(),
+        )
+        .unwrap();
+        let addr = ep.local_addr().unwrap();
+        // Accepts the connection and the stream, and never reads it.
+        let held = tokio::spawn(async move {
+            let conn = ep.accept().await.unwrap().await.unwrap();
+            let stream = conn.accept_uni().await.unwrap();
+            (ep, conn, stream)
+        });
+        let client = FleetTls::load(&dir, Identity::Uav(3)).unwrap();
+        let mut cep = quinn::Endpoint::client("127.0.0.1:0".parse().unwrap()).unwrap();
+        cep.set_default_client_config(client.client_config().unwrap());
+        let conn = cep.connect(addr, "edge.a2uav").unwrap().await.unwrap();
+        let mut s = conn.open_uni().await.unwrap();
+        let frame = vec![0xAB; 16_384 + 100];
+        let mut taken = 0;
+        // Each write returns at once while credit lasts; the one that would
+        // exceed it waits for credit that never comes (the bound only ends
+        // the wait).
+        while taken < frame.len() {
+            match tokio::time::timeout(Duration::from_millis(500), s.write(&frame[taken..])).await
+            {
+                Ok(Ok(n)) => taken += n,
+                Ok(Err(e)) => panic!("write failed: {e}"),
+                Err(_) => break,
+            }
+        }
+        assert_eq!(taken, 4096, "the sender got past the receiver's window");
+        drop(held);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -117,6 +117,11 @@ pub enum FormationError {
     Energy { uav: u32, need: f64, have: f64 },
     #[error("link from UAV {uav} carries {load:.0} B/s, above its capacity {capacity:.0} B/s")]
     Overload { uav: u32, load: f64, capacity: f64 },
+    #[error(
+        "link from UAV {uav} carries {load:.0} B/s, above its capacity {capacity:.0} B/s, \
+         because of targets the planner declared overloaded"
+    )]
+    DeclaredOverload { uav: u32, load: f64, capacity: f64 },
     #[error("scenario {0:?} is not in the Q table")]
     NoQ(String),
 }
@@ -128,19 +133,62 @@ pub fn energy_needed(m: &Mission, u: &crate::mission::UavSpec, to: Point) -> f64
     delta + m.edge.dist(to) * u.beta_j_per_m
 }
 
+/// What [`Formation::validate_with`] accepts of a link whose load exceeds
+/// its capacity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OverloadPolicy {
+    /// Every byte counts: any link over capacity is an error.
+    Strict,
+    /// A link may be over capacity only because of targets the planner
+    /// itself declared overloaded (`TargetPrediction::overloaded`: a baseline
+    /// with a fixed level whose level does not fit). The load of the other
+    /// targets on that link must still fit. This is how fixed-level baselines
+    /// (H-STBA) are evaluated: their plans are what they are, congested.
+    AllowDeclared,
+}
+
 impl Formation {
-    /// Checks the plan against the mission: a tree rooted at σ, links within
-    /// r_com, watchers within r_sens of distinct targets, fleet membership,
-    /// energy, and per-link load within capacity (ignoring targets the
-    /// planner itself marked overloaded).
+    /// Checks the plan against the mission with [`OverloadPolicy::AllowDeclared`]
+    /// and returns the first violation. See [`Formation::violations`].
     pub fn validate(&self, m: &Mission, q: &QTable) -> Result<(), FormationError> {
+        self.validate_with(m, q, OverloadPolicy::AllowDeclared)
+    }
+
+    /// As [`Formation::validate`], with an explicit overload policy.
+    pub fn validate_with(
+        &self,
+        m: &Mission,
+        q: &QTable,
+        policy: OverloadPolicy,
+    ) -> Result<(), FormationError> {
+        match self.violations(m, q, policy).into_iter().next() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Every way the plan breaks its mission, in a stable order: fleet
+    /// membership and duplicates; per active UAV its next hop, link length
+    /// (r_com), route to σ (cycles), energy, and for watchers the target,
+    /// r_sens and distinctness; then per-link load against capacity, where
+    /// each watcher's load (fps × Q's mean bytes at its level) flows over
+    /// every link to σ, including the load of declared-overloaded targets
+    /// (reported as [`FormationError::DeclaredOverload`] when nothing else
+    /// overloads the link).
+    pub fn violations(
+        &self,
+        m: &Mission,
+        q: &QTable,
+        policy: OverloadPolicy,
+    ) -> Vec<FormationError> {
+        let mut out = Vec::new();
         let mut seen = BTreeSet::new();
         for u in &self.uavs {
             if !seen.insert(u.id) {
-                return Err(FormationError::DuplicateUav(u.id));
+                out.push(FormationError::DuplicateUav(u.id));
             }
             if !m.uavs.iter().any(|s| s.id == u.id) {
-                return Err(FormationError::UnknownUav(u.id));
+                out.push(FormationError::UnknownUav(u.id));
             }
         }
         let active = |id: u32| {
@@ -150,59 +198,65 @@ impl Formation {
         };
         let mut watched = BTreeSet::new();
         for u in self.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
-            let hop_pos = match u.next_hop {
-                Some(NextHop::Edge) | None => self.edge,
-                Some(NextHop::Uav(p)) => active(p)
-                    .ok_or(FormationError::BadNextHop { uav: u.id, hop: p })?
-                    .pos(),
-            };
-            let d = u.pos().dist(hop_pos);
-            if d > m.r_com + 1e-6 {
-                return Err(FormationError::LinkTooLong {
-                    uav: u.id,
-                    dist: d,
-                    r_com: m.r_com,
-                });
+            match u.next_hop {
+                Some(NextHop::Uav(p)) if active(p).is_none() => {
+                    out.push(FormationError::BadNextHop { uav: u.id, hop: p });
+                }
+                hop => {
+                    let hop_pos = match hop {
+                        Some(NextHop::Uav(p)) => active(p).map_or(self.edge, UavPlan::pos),
+                        _ => self.edge,
+                    };
+                    let d = u.pos().dist(hop_pos);
+                    if d > m.r_com + 1e-6 {
+                        out.push(FormationError::LinkTooLong {
+                            uav: u.id,
+                            dist: d,
+                            r_com: m.r_com,
+                        });
+                    }
+                }
             }
-            // Walk to σ.
+            // Walk to σ; a missing hop on the way is reported at its own UAV.
             let mut at = u;
             for steps in 0.. {
                 match at.next_hop {
-                    Some(NextHop::Edge) | None => break,
-                    Some(NextHop::Uav(p)) => {
-                        at = active(p).ok_or(FormationError::BadNextHop { uav: at.id, hop: p })?
-                    }
+                    Some(NextHop::Uav(p)) => match active(p) {
+                        Some(n) => at = n,
+                        None => break,
+                    },
+                    _ => break,
                 }
                 if steps > self.uavs.len() {
-                    return Err(FormationError::Cycle(u.id));
+                    out.push(FormationError::Cycle(u.id));
+                    break;
                 }
             }
-            let spec = m
-                .uavs
-                .iter()
-                .find(|s| s.id == u.id)
-                .ok_or(FormationError::UnknownUav(u.id))?;
-            let need = energy_needed(m, spec, u.pos());
-            if need > spec.energy_j + 1e-6 {
-                return Err(FormationError::Energy {
-                    uav: u.id,
-                    need,
-                    have: spec.energy_j,
-                });
+            if let Some(spec) = m.uavs.iter().find(|s| s.id == u.id) {
+                let need = energy_needed(m, spec, u.pos());
+                if need > spec.energy_j + 1e-6 {
+                    out.push(FormationError::Energy {
+                        uav: u.id,
+                        need,
+                        have: spec.energy_j,
+                    });
+                }
             }
             if u.role == PlanRole::Watch {
                 let (Some(t), Some(_)) = (u.target, u.level) else {
-                    return Err(FormationError::IncompleteWatcher(u.id));
+                    out.push(FormationError::IncompleteWatcher(u.id));
+                    continue;
                 };
-                let ti = m.targets.iter().position(|x| x.id == t).ok_or(
-                    FormationError::UnknownTarget {
+                let Some(ti) = m.targets.iter().position(|x| x.id == t) else {
+                    out.push(FormationError::UnknownTarget {
                         uav: u.id,
                         target: t,
-                    },
-                )?;
+                    });
+                    continue;
+                };
                 let dist = u.pos().dist(m.target_pos(ti));
                 if dist > m.r_sens + 1e-6 {
-                    return Err(FormationError::OutOfSensing {
+                    out.push(FormationError::OutOfSensing {
                         uav: u.id,
                         target: t,
                         dist,
@@ -210,42 +264,61 @@ impl Formation {
                     });
                 }
                 if !watched.insert(t) {
-                    return Err(FormationError::TargetTwice(t));
+                    out.push(FormationError::TargetTwice(t));
                 }
             }
         }
-        // Per-link load: each watcher's load flows over every link to σ.
-        let overloaded: BTreeSet<u32> = self
+        self.load_violations(m, q, policy, &mut out);
+        out
+    }
+
+    /// Per-link load against capacity (part of [`Formation::violations`]).
+    fn load_violations(
+        &self,
+        m: &Mission,
+        q: &QTable,
+        policy: OverloadPolicy,
+        out: &mut Vec<FormationError>,
+    ) {
+        let active = |id: u32| {
+            self.uavs
+                .iter()
+                .find(|u| u.id == id && u.role != PlanRole::Idle)
+        };
+        let declared: BTreeSet<u32> = self
             .predictions
             .iter()
             .filter(|p| p.overloaded)
             .map(|p| p.target)
             .collect();
-        let mut load: std::collections::BTreeMap<u32, f64> = Default::default();
+        // (all load, load of targets not declared overloaded) per sending UAV.
+        let mut load: std::collections::BTreeMap<u32, (f64, f64)> = Default::default();
+        let mut missing_q = BTreeSet::new();
         for u in self.uavs.iter().filter(|u| u.role == PlanRole::Watch) {
             let (Some(t), Some(l)) = (u.target, u.level) else {
                 continue;
             };
-            if overloaded.contains(&t) {
+            let Some(scen) = m.targets.iter().find(|x| x.id == t).map(|x| &x.scenario) else {
                 continue;
-            }
-            let scen = &m
-                .targets
-                .iter()
-                .find(|x| x.id == t)
-                .map(|x| x.scenario.clone())
-                .unwrap_or_default();
-            let prof = q
-                .profile(scen)
-                .map_err(|_| FormationError::NoQ(scen.clone()))?;
+            };
+            let Ok(prof) = q.profile(scen) else {
+                if missing_q.insert(scen.clone()) {
+                    out.push(FormationError::NoQ(scen.clone()));
+                }
+                continue;
+            };
             let bytes = prof
                 .levels
                 .iter()
                 .find(|e| e.level == l)
-                .map_or(0.0, |e| e.mean_bytes);
+                .map_or(0.0, |e| e.mean_bytes)
+                * m.fps;
+            let undeclared = if declared.contains(&t) { 0.0 } else { bytes };
             let mut at = u;
-            loop {
-                *load.entry(at.id).or_default() += bytes * m.fps;
+            for _ in 0..=self.uavs.len() {
+                let e = load.entry(at.id).or_default();
+                e.0 += bytes;
+                e.1 += undeclared;
                 match at.next_hop {
                     Some(NextHop::Uav(p)) => match active(p) {
                         Some(n) => at = n,
@@ -255,21 +328,31 @@ impl Formation {
                 }
             }
         }
-        for (id, l) in load {
+        for (id, (all, undeclared)) in load {
             let Some(u) = active(id) else { continue };
             let hop_pos = match u.next_hop {
                 Some(NextHop::Uav(p)) => active(p).map_or(self.edge, UavPlan::pos),
                 _ => self.edge,
             };
-            let cap = m.link.capacity(u.pos().dist(hop_pos), m.r_com);
-            if l > cap * (1.0 + 1e-9) {
-                return Err(FormationError::Overload {
+            let d = u.pos().dist(hop_pos);
+            if d > m.r_com + 1e-6 {
+                continue; // no link at all: reported as `LinkTooLong`
+            }
+            let cap = m.link.capacity(d, m.r_com);
+            let over = |l: f64| l > cap * (1.0 + 1e-9);
+            if over(undeclared) {
+                out.push(FormationError::Overload {
                     uav: id,
-                    load: l,
+                    load: undeclared,
+                    capacity: cap,
+                });
+            } else if over(all) && policy == OverloadPolicy::Strict {
+                out.push(FormationError::DeclaredOverload {
+                    uav: id,
+                    load: all,
                     capacity: cap,
                 });
             }
         }
-        Ok(())
     }
 }

@@ -370,7 +370,10 @@ struct AnalyzeArgs {
 }
 
 #[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 struct PlanArgs {
+    #[command(subcommand)]
+    command: Option<PlanCommand>,
     /// Mission TOML or JSON (see docs/planning.md).
     #[arg(long, conflicts_with = "random_mission")]
     mission: Option<PathBuf>,
@@ -378,8 +381,8 @@ struct PlanArgs {
     #[arg(long)]
     random_mission: Option<String>,
     /// The Q table from `analyze`.
-    #[arg(long, env = "A2UAV_QTABLE")]
-    qtable: PathBuf,
+    #[arg(long, env = "A2UAV_QTABLE", required = true)]
+    qtable: Option<PathBuf>,
     /// Planner (repeatable; default greedy).
     #[arg(long = "planner", value_enum)]
     planners: Vec<a2uav_edge::planner::PlannerKind>,
@@ -413,6 +416,69 @@ struct PlanArgs {
     /// Opt: relative MIP gap at which to stop.
     #[arg(long, default_value_t = 0.01)]
     mip_gap: f64,
+}
+
+#[derive(Subcommand, Debug)]
+enum PlanCommand {
+    /// Check a saved or hand-edited plan against its mission; exit status 1
+    /// and one line per violation if it breaks the mission (run it before `push`).
+    Check {
+        /// Plan JSON (from `plan`, or edited by hand).
+        #[arg(long)]
+        plan: PathBuf,
+        /// The mission TOML or JSON the plan is for.
+        #[arg(long)]
+        mission: PathBuf,
+        /// The Q table (link loads come from its mean bytes per level).
+        #[arg(long, env = "A2UAV_QTABLE")]
+        qtable: PathBuf,
+        /// Also refuse links overloaded by targets the planner declared
+        /// overloaded (fixed-level baselines such as H-STBA).
+        #[arg(long)]
+        strict: bool,
+    },
+}
+
+/// `plan check`: `Ok(true)` when the plan is valid.
+fn plan_check(
+    plan: &std::path::Path,
+    mission: &std::path::Path,
+    qtable: &PathBuf,
+    strict: bool,
+) -> anyhow::Result<bool> {
+    use a2uav_common::formation::{Formation, OverloadPolicy};
+    let q = read_table(qtable)?;
+    let m: a2uav_common::mission::Mission = a2uav_common::config::load_toml_or_json(mission)?;
+    let text = std::fs::read_to_string(plan)
+        .with_context(|| format!("{}: cannot read", plan.display()))?;
+    let f: Formation =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a plan", plan.display()))?;
+    let policy = if strict {
+        OverloadPolicy::Strict
+    } else {
+        OverloadPolicy::AllowDeclared
+    };
+    let v = f.violations(&m, &q, policy);
+    for e in &v {
+        println!("{}: {e}", plan.display());
+    }
+    if v.is_empty() {
+        let active = f
+            .uavs
+            .iter()
+            .filter(|u| u.role != a2uav_common::formation::PlanRole::Idle)
+            .count();
+        println!(
+            "{}: valid for {} ({} active UAVs, {} targets)",
+            plan.display(),
+            mission.display(),
+            active,
+            m.targets.len()
+        );
+    } else {
+        eprintln!("{}: {} violation(s)", plan.display(), v.len());
+    }
+    Ok(v.is_empty())
 }
 
 fn parse_random(
@@ -510,7 +576,11 @@ fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
         mip_rel_gap: a.mip_gap,
         ..MilpOptions::default()
     };
-    let q = read_table(&a.qtable)?;
+    let qtable = a
+        .qtable
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("--qtable: the Q table from `analyze` is required"))?;
+    let q = read_table(qtable)?;
     let mission = match (&a.mission, &a.random_mission) {
         (Some(p), _) => a2uav_common::config::load_toml_or_json(p)?,
         (None, Some(spec)) => parse_random(spec, &q)?,
@@ -951,6 +1021,27 @@ async fn report_on_sigusr1() -> tokio::sync::mpsc::Receiver<()> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     daemon::init_tracing("info,ort=warn", cli.log_json);
+    // `plan check` answers with its own exit status: 1 = violations.
+    if let Command::Plan(PlanArgs {
+        command:
+            Some(PlanCommand::Check {
+                plan,
+                mission,
+                qtable,
+                strict,
+            }),
+        ..
+    }) = &cli.command
+    {
+        return match plan_check(plan, mission, qtable, *strict) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("a2uav-edge: error: {e:#}");
+                ExitCode::from(2)
+            }
+        };
+    }
     let result = (|| -> anyhow::Result<()> {
         match cli.command {
             Command::Serve {

@@ -226,3 +226,84 @@ fn certs_init_then_issue_and_errors_that_say_what_to_do() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn plan_check_accepts_a_planned_formation_and_names_each_violation_of_an_edited_one() {
+    let dir = std::env::temp_dir().join(format!("a2uav-plan-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let q = write_q(&dir);
+    let (mission, plan) = (dir.join("mission.json"), dir.join("plan.json"));
+    let out = edge()
+        .args([
+            "plan",
+            "--random-mission",
+            "seed=5,uavs=30,targets=3",
+            "--qtable",
+        ])
+        .arg(&q)
+        .arg("--save-mission")
+        .arg(&mission)
+        .arg("--out")
+        .arg(&plan)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let check = |p: &std::path::Path| {
+        edge()
+            .args(["plan", "check", "--plan"])
+            .arg(p)
+            .arg("--mission")
+            .arg(&mission)
+            .arg("--qtable")
+            .arg(&q)
+            .output()
+            .unwrap()
+    };
+    let ok = check(&plan);
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert_eq!(ok.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("valid for"), "{stdout}");
+
+    // Hand edits: the first active UAV is moved 1 km away, and a UAV that
+    // is not in the fleet is added.
+    let mut f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&plan).unwrap()).unwrap();
+    let uavs = f["uavs"].as_array_mut().unwrap();
+    let moved = uavs
+        .iter_mut()
+        .find(|u| u["role"] != "idle")
+        .expect("an active UAV");
+    moved["x"] = serde_json::json!(1000.0);
+    let id = moved["id"].as_u64().unwrap();
+    let mut stranger = uavs[0].clone();
+    stranger["id"] = serde_json::json!(999);
+    uavs.push(stranger);
+    let edited = dir.join("edited.json");
+    std::fs::write(&edited, f.to_string()).unwrap();
+    let bad = check(&edited);
+    let stdout = String::from_utf8_lossy(&bad.stdout);
+    assert_eq!(bad.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("UAV 999 is planned but not in the mission's fleet"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("UAV {id}: link of")) && stdout.contains("exceeds r_com"),
+        "{stdout}"
+    );
+    assert!(
+        stdout
+            .lines()
+            .all(|l| l.starts_with(edited.to_str().unwrap())),
+        "{stdout}"
+    );
+
+    // A file that is not a plan is an error (exit 2) naming the file.
+    let out = check(&mission);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a plan"));
+}

@@ -142,12 +142,14 @@ fn bad_quic_peers_and_streams_are_refused_and_good_ones_pass() {
         // edge to stop), and the edge's check refuses it.
         let f = frame(3, 2, 100);
         assert_eq!(send(&conn, &f[..f.len() / 2]).await, Sent::Accepted);
-        // A header declaring a 16 KiB payload (limit 4 KiB) is stopped before
-        // the sender can complete it: a protocol property, not a race (the
-        // edge's stream window is the payload limit and it reads the header
-        // first; see `quic::STOP_REFUSED`).
+        // A header declaring a payload one byte over the 4 KiB limit is
+        // stopped before the sender can complete it: a protocol property, not
+        // a race (the edge's stream window is the payload limit and it reads
+        // only the header before deciding; see `quic::STOP_REFUSED`). One
+        // byte over is the tightest case: a receiver that read even a few
+        // payload bytes before deciding would grant the credit to finish.
         assert_eq!(
-            send(&conn, &frame(3, 3, 16_384)).await,
+            send(&conn, &frame(3, 3, 4097)).await,
             Sent::Stopped(STOP_REFUSED),
             "oversize frame"
         );

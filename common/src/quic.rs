@@ -56,7 +56,9 @@ pub enum Refusal {
     Handshake,
     /// The certificate is valid but names no UAV (e.g. the edge's own).
     NotFleetUav,
-    /// The frame's header declares more than the frame limit; stream stopped.
+    /// The frame's header declares a payload or scenario name over the
+    /// limits; stream stopped. (Only for the payload is the sender certain
+    /// to see the stop: see [`STOP_REFUSED`].)
     TooLong,
     /// The stream ended mid-frame or held a malformed frame.
     Malformed,
@@ -424,8 +426,9 @@ async fn read_frame(stream: &mut quinn::RecvStream, limits: &Limits) -> Result<V
                 };
             }
             Err(FrameError::Incomplete { needed }) => {
-                // `needed` is bounded by the limits `check` has just applied.
-                buf.reserve_exact(needed - buf.len());
+                // `needed` is bounded by the limits `check` has just applied;
+                // the buffer still grows only with bytes that arrive, so a
+                // bare header cannot make the receiver reserve a payload.
                 match stream.read_chunk(needed - buf.len(), true).await {
                     Ok(Some(c)) => buf.extend_from_slice(&c.bytes),
                     Ok(None) => {
@@ -459,8 +462,10 @@ async fn read_frame(stream: &mut quinn::RecvStream, limits: &Limits) -> Result<V
 /// Serves one incoming connection until it closes: the handshake (the
 /// certificate chain was checked by rustls against the fleet CA), the
 /// peer's UAV id, then one task frame per unidirectional stream. A frame
-/// whose header declares more than the limits is stopped with
-/// [`STOP_REFUSED`] before its sender can complete it; one that ends
+/// whose header declares a payload over the limit is stopped with
+/// [`STOP_REFUSED`] before its sender can complete it (one whose scenario
+/// name is too long is stopped too, but may be small enough to have been
+/// sent whole); one that ends
 /// mid-frame, holds a malformed frame or trailing bytes is refused (and
 /// stopped, if the peer is still sending): each logged with the reason and
 /// reported through `refused` before any stop goes out, the other streams of
@@ -773,8 +778,7 @@ mod tests {
         // exceed it waits for credit that never comes (the bound only ends
         // the wait).
         while taken < frame.len() {
-            match tokio::time::timeout(Duration::from_millis(500), s.write(&frame[taken..])).await
-            {
+            match tokio::time::timeout(Duration::from_millis(500), s.write(&frame[taken..])).await {
                 Ok(Ok(n)) => taken += n,
                 Ok(Err(e)) => panic!("write failed: {e}"),
                 Err(_) => break,

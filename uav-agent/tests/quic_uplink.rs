@@ -79,8 +79,11 @@ async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
         hop: NextHop::Edge,
     });
     let stats = StatsHandle::default();
+    // Reading: a deadline no loopback transfer misses, so every task must
+    // arrive. Stalled: 2 s, far beyond the connection set-up, so each task
+    // is sent before its deadline and only then expires in flight.
     let cfg = UplinkConfig {
-        deadline_us: 300_000,
+        deadline_us: if read { 60_000_000 } else { 2_000_000 },
         flush: Duration::from_secs(2),
     };
     let tls = FleetTls::load(&dir, Identity::Uav(2)).unwrap();

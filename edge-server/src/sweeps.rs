@@ -12,7 +12,9 @@
 //!
 //! Runs go in parallel on every core (each ns-3 process is
 //! single-threaded); each run's result is cached as JSON under
-//! `OUT/cache/`, so an interrupted sweep resumes and a re-plot is free.
+//! `OUT/cache/`, named by a hash of every input that can change it (see
+//! `CacheInputs`), so an interrupted sweep resumes, a re-plot is free, and a
+//! changed Q table, option, ns-3 program or build never serves stale numbers.
 //! Opt runs only on instances with at most `opt_max_uavs` UAVs, under its
 //! time limit.
 
@@ -143,25 +145,89 @@ pub fn instances(sweep: &str, all: &[String], o: &SweepOptions) -> Result<Vec<In
     })
 }
 
-fn cache_path(o: &SweepOptions, i: &Instance, seed: u64, planner: &str) -> PathBuf {
-    o.out.join("cache").join(format!(
-        "{}-a{}-x{}-u{}-t{}-psi{}-{}-s{seed}-n{}-{}-w{}-rts{}.json",
-        i.sweep,
-        if i.sweep == "point" {
+/// Bumped whenever the meaning of a cached [`RunResult`] changes in a way
+/// the other key inputs do not capture.
+const RUN_SCHEMA: u32 = 2;
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// SHA-256 of a file's contents, computed once per path and process.
+fn file_sha256(path: &Path) -> String {
+    static SEEN: std::sync::Mutex<Vec<(PathBuf, String)>> = std::sync::Mutex::new(Vec::new());
+    let mut seen = SEEN
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some((_, h)) = seen.iter().find(|(p, _)| p == path) {
+        return h.clone();
+    }
+    // An unreadable file still gets a stable, distinct key.
+    let h = std::fs::read(path).map_or_else(
+        |e| format!("unreadable:{}:{e}", path.display()),
+        |b| sha256_hex(&b),
+    );
+    seen.push((path.to_path_buf(), h.clone()));
+    h
+}
+
+/// Everything that can change one run's result. Its hash names the cache
+/// file, so a result is served again only for the very same inputs: the
+/// instance, seed and planner, the options (tasks, area, link rate, network
+/// parameters including the drop rule, the MILP's limits, levels and
+/// weights), the Q table (its whole content, so also the model and images it
+/// was measured with), the ns-3 scenario program (its binary) and this
+/// program itself (the running executable: any rebuild recomputes).
+#[derive(Serialize)]
+struct CacheInputs<'a> {
+    schema: u32,
+    instance: &'a Instance,
+    seed: u64,
+    planner: &'a str,
+    tasks_per_target: usize,
+    area_m: f64,
+    link_bytes_per_s: f64,
+    net: &'a NetParams,
+    milp: String,
+    deltas: &'a [f64],
+    qtable_sha256: String,
+    ns3_sha256: String,
+    code_sha256: String,
+}
+
+fn cache_path(o: &SweepOptions, i: &Instance, seed: u64, planner: &str, q: &QTable) -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    let inputs = CacheInputs {
+        schema: RUN_SCHEMA,
+        instance: i,
+        seed,
+        planner,
+        tasks_per_target: o.tasks_per_target,
+        area_m: if i.sweep == "point" {
             o.point_area_m
         } else {
             500.0
         },
-        i.x,
-        i.uavs,
-        i.targets,
-        i.psi,
-        planner,
-        o.tasks_per_target,
-        o.net.tcp,
-        o.link_bytes_per_s,
-        u8::from(o.net.rts_cts)
-    ))
+        link_bytes_per_s: o.link_bytes_per_s,
+        net: &o.net,
+        milp: format!("{:?}", o.milp),
+        deltas: &DELTAS,
+        qtable_sha256: sha256_hex(q.to_json().as_bytes()),
+        ns3_sha256: file_sha256(&o.ns3),
+        code_sha256: file_sha256(&exe),
+    };
+    let key = sha256_hex(
+        serde_json::to_string(&inputs)
+            .unwrap_or_default()
+            .as_bytes(),
+    );
+    o.out
+        .join("cache")
+        .join(format!("{}-{planner}-s{seed}-{}.json", i.sweep, &key[..24]))
 }
 
 /// Plans and (except for sweep `f`) simulates one run.
@@ -172,7 +238,7 @@ pub fn run_one(
     q: &QTable,
     o: &SweepOptions,
 ) -> Result<RunResult, String> {
-    let cache = cache_path(o, i, seed, kind.name());
+    let cache = cache_path(o, i, seed, kind.name(), q);
     if let Ok(text) = std::fs::read_to_string(&cache) {
         if let Ok(r) = serde_json::from_str::<RunResult>(&text) {
             return Ok(r);
@@ -405,6 +471,54 @@ mod tests {
             point_area_m: 500.0,
             link_bytes_per_s: 1e6,
         }
+    }
+
+    #[test]
+    fn the_cache_key_changes_with_every_input_that_changes_a_result() {
+        let all: Vec<String> = ["maritime", "urban"].map(String::from).to_vec();
+        let o = opts();
+        let i = &instances("d", &all, &o).unwrap()[0];
+        let q = QTable::synthetic(&[("maritime", 0.2), ("urban", 0.5)]);
+        let base = cache_path(&o, i, 1, "greedy", &q);
+        assert_eq!(base, cache_path(&o, i, 1, "greedy", &q), "not stable");
+        let mut keys = vec![base.clone()];
+        keys.push(cache_path(&o, i, 2, "greedy", &q));
+        keys.push(cache_path(&o, i, 1, "stba-h", &q));
+        keys.push(cache_path(
+            &o,
+            &instances("d", &all, &o).unwrap()[1],
+            1,
+            "greedy",
+            &q,
+        ));
+        let mut q2 = q.clone();
+        if let Some(p) = q2.scenarios.get_mut("urban") {
+            p.levels[40].accuracy -= 0.01;
+        }
+        keys.push(cache_path(&o, i, 1, "greedy", &q2));
+        let mut q3 = q.clone();
+        q3.model = "efficientnet-lite1".into();
+        keys.push(cache_path(&o, i, 1, "greedy", &q3));
+        let tweak = |f: &dyn Fn(&mut SweepOptions)| {
+            let mut o2 = opts();
+            f(&mut o2);
+            cache_path(&o2, i, 1, "greedy", &q)
+        };
+        keys.push(tweak(&|o| o.net.drop_after_s = 0.1));
+        keys.push(tweak(&|o| o.net.rts_cts = false));
+        keys.push(tweak(&|o| {
+            o.milp.time_limit = std::time::Duration::from_secs(5)
+        }));
+        keys.push(tweak(&|o| o.milp.beta = 0.5));
+        keys.push(tweak(&|o| o.tasks_per_target = 11));
+        keys.push(tweak(&|o| o.link_bytes_per_s = 2e6));
+        // Another scenario program (here: a file that exists vs one that does not).
+        keys.push(tweak(&|o| o.ns3 = std::env::current_exe().unwrap()));
+        let distinct: std::collections::BTreeSet<_> = keys.iter().collect();
+        assert_eq!(distinct.len(), keys.len(), "{keys:#?}");
+        // Options that cannot change a run's result leave the key alone.
+        assert_eq!(tweak(&|o| o.seeds = 30), base);
+        assert_eq!(tweak(&|o| o.opt_max_uavs = 3), base);
     }
 
     #[test]

@@ -4,7 +4,9 @@
 //! `cargo bench -p a2uav-edge --bench plan_time [-- Q.json]`
 //!
 //! Uses the Q table given (default `out/q/lite0.json` from
-//! `a2uav-edge analyze`), else a synthetic one. Median of 5 runs per cell.
+//! `a2uav-edge analyze`); without it the bench stops and says how to make
+//! one (`-- --synthetic` times the planners on a synthetic table instead,
+//! and says so in its output). Median of 5 runs per cell.
 
 use std::time::Instant;
 
@@ -13,14 +15,32 @@ use a2uav_common::qtable::QTable;
 use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
 
 fn main() {
-    let path = std::env::args()
-        .skip(1)
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let path = args
+        .iter()
         .find(|a| a.ends_with(".json"))
+        .cloned()
         .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../out/q/lite0.json").into());
-    let q = std::fs::read_to_string(&path)
-        .ok()
-        .and_then(|t| QTable::from_json(&t).ok())
-        .unwrap_or_else(|| QTable::synthetic(&[("maritime", 0.3), ("tools", 0.8)]));
+    let q = if args.iter().any(|a| a == "--synthetic") {
+        println!("synthetic Q table (--synthetic): timings only, not the measured profile");
+        QTable::synthetic(&[("maritime", 0.3), ("tools", 0.8)])
+    } else {
+        let read = std::fs::read_to_string(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| QTable::from_json(&t).map_err(|e| e.to_string()));
+        match read {
+            Ok(q) => q,
+            Err(e) => {
+                eprintln!(
+                    "plan_time: {path}: {e}\n\
+                     This bench plans with a measured Q table. Make it first:\n  \
+                     a2uav-edge analyze --dataset ../shared/datasets/imagenet-sample --out out/q/lite0.json\n\
+                     or pass one (`-- PATH.json`), or time on a synthetic table (`-- --synthetic`)."
+                );
+                std::process::exit(2);
+            }
+        }
+    };
     let scenarios: Vec<String> = q
         .scenarios
         .keys()

@@ -4,13 +4,14 @@
 //! `cargo bench -p a2uav-agent --bench jpeg_encode`
 //!
 //! Frames are a real ImageNet photo from `$A2UAV_DATASETS/imagenet-sample`
-//! (default `../shared/datasets`) resized to each size, or the synthetic
-//! test pattern if the dataset is absent.
+//! (default `../shared/datasets`) resized to each size. Without the
+//! dataset the bench stops and says where it looked (a synthetic test
+//! pattern compresses far better than a photo, so its timings would not be
+//! the ones the docs describe).
 
 use std::path::PathBuf;
 
 use a2uav_agent::encoder::{JpegEncoder, encode_with_image_crate};
-use a2uav_agent::source::{FrameSource, TestPattern};
 use a2uav_common::CompressionLevel;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::RgbImage;
@@ -20,15 +21,25 @@ fn frame(w: u32, h: u32) -> RgbImage {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"))
         .join("imagenet-sample");
-    let photo = std::fs::read_dir(&dir)
-        .ok()
-        .and_then(|mut d| d.find_map(|e| e.ok()))
-        .and_then(|e| image::open(e.path()).ok());
+    // The first photo in name order, so every run encodes the same one.
+    let mut photos: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    photos.sort();
+    let photo = photos.first().and_then(|p| image::open(p).ok());
     match photo {
         Some(p) => {
             image::imageops::resize(&p.to_rgb8(), w, h, image::imageops::FilterType::Triangle)
         }
-        None => TestPattern::new(w, h).next_frame().image.clone(),
+        None => {
+            eprintln!(
+                "jpeg_encode: no readable image in {}.\n\
+                 This bench encodes a real photo. Point A2UAV_DATASETS at the folder holding \
+                 imagenet-sample/ (see the README's setup).",
+                dir.display()
+            );
+            std::process::exit(2);
+        }
     }
 }
 

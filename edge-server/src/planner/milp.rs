@@ -19,7 +19,30 @@
 //! budget are removed beforehand (the assignment re-checks per UAV).
 //!
 //! Objective: maximise α·(accuracy flow **into** σ) + β·(targets covered)
-//! − η·(distance flown from σ). Corrections to the printed model:
+//! − η·(distance flown from σ), with α the mission's `alpha` (the weight
+//! Greedy's Cost_α gives accuracy). The accuracy flow into σ equals
+//! Σ fps·Q(s_t,l)·x[t][l] by conservation, so that sum is what carries α.
+//! β and η are small tie-breakers of our own (prefer covering a target at
+//! equal accuracy; prefer nearer positions at equal value), documented in
+//! [`MilpOptions`].
+//!
+//! Deviations from the printed model, each for a reason:
+//! - η is charged on each occupied candidate's distance from σ, not from
+//!   the UAV's start: `y[p]` says a position is occupied, not by whom (UAVs
+//!   are assigned to positions after solving, by a minimum-travel assignment
+//!   under the energy budgets, `planner::assignment`), so the start
+//!   is unknown inside the model. In the paper's instances every UAV starts
+//!   at σ, where the two are the same; elsewhere the per-UAV energy check
+//!   after the assignment still uses the true start.
+//! - Levels: the MILP chooses among 11 levels (1, 10, …, 100) plus the
+//!   levels Greedy picked, not all 100: every level is one binary per
+//!   target, so this is 11 binaries per target instead of 100, while the measured
+//!   Q curves are smooth between them (`MilpOptions::levels` takes any set,
+//!   all 100 included).
+//!   Greedy's levels are included so that Greedy's formation is a feasible
+//!   start and Opt can never score below it in its own objective.
+//!
+//! Corrections to the printed model:
 //! 1. its objective sums the accuracy flow *out of* σ, which conservation
 //!    forces to 0 (σ is the sink); the intended quantity is the flow into σ;
 //! 2. its capacity constraint has a free index over levels; the load on an
@@ -202,7 +225,8 @@ pub fn opt(
             };
             let value = m.fps * e.accuracy;
             let start = f64::from(u8::from(warm_levels.get(&t) == Some(&l)));
-            let c = add(&mut pb, value + opts.beta, true, 1.0, start);
+            // α weighs the accuracy term, as in the paper's objective.
+            let c = add(&mut pb, m.alpha * value + opts.beta, true, 1.0, start);
             row.push((l, c, e.mean_bytes * m.fps, value));
         }
         xs.push(row);

@@ -39,6 +39,8 @@ pub struct NetParams {
     pub data_mode: String,
     pub control_mode: String,
     /// A UAV drops a task still unsent this long after its creation, s.
+    /// The sweeps set it to the Δ each simulation is scored at, the rule
+    /// the real uplinks apply (`uav-agent/src/uplink.rs`).
     pub drop_after_s: f64,
     /// RTS/CTS before every frame. Relays r_com apart are hidden terminals
     /// to each other; without it a 4-hop TCP chain collapses in ns-3 (see
@@ -53,7 +55,9 @@ impl Default for NetParams {
             tcp: "per-hop".into(),
             data_mode: "HtMcs7".into(),
             control_mode: "HtMcs0".into(),
-            drop_after_s: 1.0,
+            // Δ = 0.1 s, the paper's largest simulated deadline; the sweeps
+            // set it per simulation.
+            drop_after_s: 0.1,
             rts_cts: true,
         }
     }

@@ -29,8 +29,17 @@ use serde::{Deserialize, Serialize};
 use crate::evaluate::{NetParams, accomplished, mean_ci95, scenario_text, simulate, tasks_for};
 use crate::planner::{PlannerKind, milp::MilpOptions, plan_with};
 
-/// The deadlines every run is scored at.
+/// The deadlines sweep `b` scores; every other sweep scores the last.
 pub const DELTAS: [f64; 5] = [0.06, 0.07, 0.08, 0.09, 0.1];
+
+/// Indices into [`DELTAS`] that a sweep scores.
+fn scored_deltas(sweep: &str) -> Vec<usize> {
+    if sweep == "b" {
+        (0..DELTAS.len()).collect()
+    } else {
+        vec![DELTAS.len() - 1]
+    }
+}
 
 #[derive(Clone, Debug)]
 pub struct SweepOptions {
@@ -72,7 +81,10 @@ pub struct RunResult {
     pub instance: Instance,
     pub seed: u64,
     pub planner: String,
-    /// Accomplished % at each of [`DELTAS`] (empty for sweep `f`).
+    /// The deadlines this run was simulated and scored at (empty for sweep
+    /// `f`): one simulation per Δ, since a UAV drops a task still unsent at Δ.
+    pub deltas_s: Vec<f64>,
+    /// Accomplished % at each of `deltas_s`.
     pub accomplished_pct: Vec<f64>,
     pub plan_ms: f64,
     pub covered: usize,
@@ -147,7 +159,7 @@ pub fn instances(sweep: &str, all: &[String], o: &SweepOptions) -> Result<Vec<In
 
 /// Bumped whenever the meaning of a cached [`RunResult`] changes in a way
 /// the other key inputs do not capture.
-const RUN_SCHEMA: u32 = 2;
+const RUN_SCHEMA: u32 = 3;
 
 fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};
@@ -266,33 +278,41 @@ pub fn run_one(
         .map_err(|e| format!("{}: invalid formation, not simulated: {e}", kind.name()))?;
     let covered = f.predictions.iter().filter(|p| p.covered).count();
     let total = o.tasks_per_target * i.targets;
-    let (pct, delivered, wall, tasks) = if i.sweep == "f" {
+    let (deltas_s, pct, delivered, wall, tasks) = if i.sweep == "f" {
         // Timing only; no scores (and nothing that JSON cannot hold).
-        (Vec::new(), 0, 0, 0)
+        (Vec::new(), Vec::new(), 0, 0, 0)
     } else {
         let tasks = tasks_for(&f, &m, q, o.tasks_per_target, seed)?;
-        let net = NetParams {
-            psi: i.psi,
-            ..o.net.clone()
-        };
         let input = cache.with_extension("ns3.txt");
         std::fs::create_dir_all(input.parent().unwrap_or(Path::new(".")))
             .map_err(|e| format!("{}: {e}", o.out.display()))?;
-        std::fs::write(&input, scenario_text(&f, &tasks, &net, m.r_com, seed))
-            .map_err(|e| format!("{}: {e}", input.display()))?;
-        let sim = simulate(&o.ns3, &input)?;
+        let (mut deltas_s, mut pct, mut delivered, mut wall) = (Vec::new(), Vec::new(), 0, 0);
+        // The agents' rule: a task still unsent when its deadline passes is
+        // dropped at the UAV, which frees the link for younger ones, so each
+        // Δ is its own simulation.
+        for d in scored_deltas(&i.sweep) {
+            let delta = DELTAS[d];
+            let net = NetParams {
+                psi: i.psi,
+                drop_after_s: delta,
+                ..o.net.clone()
+            };
+            std::fs::write(&input, scenario_text(&f, &tasks, &net, m.r_com, seed))
+                .map_err(|e| format!("{}: {e}", input.display()))?;
+            let sim = simulate(&o.ns3, &input)?;
+            deltas_s.push(delta);
+            pct.extend(accomplished(&tasks, &sim, &[delta], total));
+            delivered = sim.delivered.len();
+            wall += sim.wall_ms;
+        }
         let _ = std::fs::remove_file(&input);
-        (
-            accomplished(&tasks, &sim, &DELTAS, total),
-            sim.delivered.len(),
-            sim.wall_ms,
-            tasks.len(),
-        )
+        (deltas_s, pct, delivered, wall, tasks.len())
     };
     let r = RunResult {
         instance: i.clone(),
         seed,
         planner: kind.name().to_string(),
+        deltas_s,
         accomplished_pct: pct,
         plan_ms,
         covered,
@@ -389,16 +409,17 @@ pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
     let mut rows = Vec::new();
     for ((sweep, planner, _), rs) in groups {
         let i = &rs[0].instance;
-        let deltas: Vec<usize> = if sweep == "b" {
-            (0..DELTAS.len()).collect()
-        } else {
-            vec![DELTAS.len() - 1]
-        };
         let plan: Vec<f64> = rs.iter().map(|r| r.plan_ms).collect();
-        for d in deltas {
+        for d in scored_deltas(&sweep) {
             let v: Vec<f64> = rs
                 .iter()
-                .map(|r| r.accomplished_pct.get(d).copied().unwrap_or(f64::NAN))
+                .map(|r| {
+                    r.deltas_s
+                        .iter()
+                        .position(|x| (x - DELTAS[d]).abs() < 1e-12)
+                        .and_then(|j| r.accomplished_pct.get(j).copied())
+                        .unwrap_or(f64::NAN)
+                })
                 .collect();
             let (m, h) = mean_ci95(&v);
             rows.push(Row {
@@ -504,7 +525,7 @@ mod tests {
             f(&mut o2);
             cache_path(&o2, i, 1, "greedy", &q)
         };
-        keys.push(tweak(&|o| o.net.drop_after_s = 0.1));
+        keys.push(tweak(&|o| o.net.tcp = "end-to-end".into()));
         keys.push(tweak(&|o| o.net.rts_cts = false));
         keys.push(tweak(&|o| {
             o.milp.time_limit = std::time::Duration::from_secs(5)
@@ -555,6 +576,7 @@ mod tests {
             instance: i.clone(),
             seed,
             planner: "greedy".into(),
+            deltas_s: DELTAS.to_vec(),
             accomplished_pct: pct.to_vec(),
             plan_ms: 1.0,
             covered: 2,
@@ -570,11 +592,15 @@ mod tests {
         assert_eq!(rows[0].x, 0.06);
         assert!((rows[0].accomplished_pct - 15.0).abs() < 1e-9);
         assert_eq!(rows[4].seeds, 2);
+        // Other sweeps simulate and score Δ = 0.1 s only.
         let mut a = r(1, [1.0, 2.0, 3.0, 4.0, 5.0]);
         a.instance.sweep = "a".into();
+        (a.deltas_s, a.accomplished_pct) = (vec![0.1], vec![5.0]);
         let rows = aggregate(&[a]);
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].accomplished_pct, 5.0);
         assert!(to_csv(&rows).lines().nth(1).unwrap().starts_with("a,0,"));
+        assert_eq!(scored_deltas("a"), vec![DELTAS.len() - 1]);
+        assert_eq!(scored_deltas("b").len(), DELTAS.len());
     }
 }

@@ -110,8 +110,9 @@ struct EvalArgs {
     /// Parallel runs (default: every core).
     #[arg(long)]
     threads: Option<usize>,
-    /// Link rate the planners assume, bytes/s (default: what a simulated
-    /// 802.11n MCS 7 chain of 3 hops carries with RTS/CTS, ≈ 1 MB/s).
+    /// Link rate the planners assume, bytes/s (default ≈ what a simulated
+    /// 802.11n MCS 7 chain of 6 hops carries with RTS/CTS, 0.89 MB/s; 3 hops
+    /// carry 2.02 MB/s: docs/evaluation.md, "Calibrating").
     #[arg(long, default_value_t = 1.0e6)]
     link_bytes_per_s: f64,
     /// Turn RTS/CTS off in the simulation (hidden relays then collide).

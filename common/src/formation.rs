@@ -124,6 +124,12 @@ pub enum FormationError {
     DeclaredOverload { uav: u32, load: f64, capacity: f64 },
     #[error("scenario {0:?} is not in the Q table")]
     NoQ(String),
+    #[error("the plan's {field} ({plan}) is not the mission's ({mission})")]
+    MissionMismatch {
+        field: &'static str,
+        plan: String,
+        mission: String,
+    },
 }
 
 /// δ_u + |p_σ − p̂_u|·β_u: energy to fly out, serve the mission, fly home.
@@ -140,10 +146,12 @@ pub enum OverloadPolicy {
     /// Every byte counts: any link over capacity is an error.
     Strict,
     /// A link may be over capacity only because of targets the planner
-    /// itself declared overloaded (`TargetPrediction::overloaded`: a baseline
-    /// with a fixed level whose level does not fit). The load of the other
-    /// targets on that link must still fit. This is how fixed-level baselines
-    /// (H-STBA) are evaluated: their plans are what they are, congested.
+    /// itself declared overloaded (`TargetPrediction::overloaded`: a
+    /// fixed-level baseline whose level does not fit, or Greedy when even
+    /// level 100 does not). The load of the other targets on that link must
+    /// still fit. This is how the evaluation takes such plans: they are what
+    /// they are, congested. A plan file can claim anything, so `plan check`
+    /// uses [`OverloadPolicy::Strict`] unless told otherwise.
     AllowDeclared,
 }
 
@@ -181,7 +189,7 @@ impl Formation {
         q: &QTable,
         policy: OverloadPolicy,
     ) -> Vec<FormationError> {
-        let mut out = Vec::new();
+        let mut out = self.mission_mismatches(m);
         let mut seen = BTreeSet::new();
         for u in &self.uavs {
             if !seen.insert(u.id) {
@@ -204,8 +212,8 @@ impl Formation {
                 }
                 hop => {
                     let hop_pos = match hop {
-                        Some(NextHop::Uav(p)) => active(p).map_or(self.edge, UavPlan::pos),
-                        _ => self.edge,
+                        Some(NextHop::Uav(p)) => active(p).map_or(m.edge, UavPlan::pos),
+                        _ => m.edge,
                     };
                     let d = u.pos().dist(hop_pos);
                     if d > m.r_com + 1e-6 {
@@ -272,6 +280,60 @@ impl Formation {
         out
     }
 
+    /// Where the plan's copy of the mission (σ, ranges, targets) differs
+    /// from the mission: the checks here use the mission's, but a plan made
+    /// for another mission is wrong however its links look.
+    fn mission_mismatches(&self, m: &Mission) -> Vec<FormationError> {
+        let mut out = Vec::new();
+        let mut differs = |field, plan: String, mission: String| {
+            out.push(FormationError::MissionMismatch {
+                field,
+                plan,
+                mission,
+            });
+        };
+        if self.edge.dist(m.edge) > 1e-6 {
+            differs(
+                "edge σ",
+                format!("{:.2}, {:.2}", self.edge.x, self.edge.y),
+                format!("{:.2}, {:.2}", m.edge.x, m.edge.y),
+            );
+        }
+        for (field, a, b) in [
+            ("r_com", self.r_com, m.r_com),
+            ("r_sens", self.r_sens, m.r_sens),
+        ] {
+            if (a - b).abs() > 1e-9 {
+                differs(field, a.to_string(), b.to_string());
+            }
+        }
+        let same = self.targets.len() == m.targets.len()
+            && self.targets.iter().zip(&m.targets).all(|(p, t)| {
+                p.id == t.id
+                    && Point::new(p.x, p.y).dist(Point::new(t.x, t.y)) <= 1e-6
+                    && p.scenario == t.scenario
+            });
+        if !same {
+            let show = |v: Vec<(u32, f64, f64, &str)>| format!("{v:?}");
+            differs(
+                "targets",
+                show(
+                    self.targets
+                        .iter()
+                        .map(|t| (t.id, t.x, t.y, t.scenario.as_str()))
+                        .collect(),
+                ),
+                show(
+                    m.targets
+                        .iter()
+                        .map(|t| (t.id, t.x, t.y, t.scenario.as_str()))
+                        .collect(),
+                ),
+            );
+        }
+        out
+    }
+
     /// Per-link load against capacity (part of [`Formation::violations`]).
     fn load_violations(
         &self,
@@ -331,8 +393,8 @@ impl Formation {
         for (id, (all, undeclared)) in load {
             let Some(u) = active(id) else { continue };
             let hop_pos = match u.next_hop {
-                Some(NextHop::Uav(p)) => active(p).map_or(self.edge, UavPlan::pos),
-                _ => self.edge,
+                Some(NextHop::Uav(p)) => active(p).map_or(m.edge, UavPlan::pos),
+                _ => m.edge,
             };
             let d = u.pos().dist(hop_pos);
             if d > m.r_com + 1e-6 {

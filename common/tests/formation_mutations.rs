@@ -315,6 +315,7 @@ fn incomplete_watchers_unknown_targets_and_missing_q_are_rejected() {
     );
     uav(&mut f, 3).target = Some(2);
     m.targets[1].scenario = "pets".into();
+    f.targets[1].scenario = "pets".into();
     assert_eq!(violations(&f, &m), vec![FormationError::NoQ("pets".into())]);
 }
 
@@ -338,4 +339,45 @@ fn every_violation_is_listed_not_only_the_first() {
             FormationError::BadNextHop { uav: 3, hop: 9 },
         ]
     );
+}
+
+#[test]
+fn a_plan_made_for_another_mission_is_rejected() {
+    let m = mission();
+    let mut f = plan();
+    f.edge = Point::new(0.0, 3.0);
+    let v = violations(&f, &m);
+    assert!(
+        matches!(
+            &v[..],
+            [FormationError::MissionMismatch {
+                field: "edge σ",
+                ..
+            }]
+        ),
+        "{v:?}"
+    );
+    let mut f = plan();
+    f.r_com = 30.0;
+    f.targets[0].x = 26.0;
+    let v = violations(&f, &m);
+    assert!(
+        matches!(
+            &v[..],
+            [
+                FormationError::MissionMismatch { field: "r_com", .. },
+                FormationError::MissionMismatch {
+                    field: "targets",
+                    ..
+                }
+            ]
+        ),
+        "{v:?}"
+    );
+    // Link checks use the mission's σ, not the plan's copy: UAV 3 at
+    // (0, 12) is 12 m from the mission's σ, but σ claimed at (0, -10) would
+    // put it 22 m away.
+    let mut f = plan();
+    f.edge = Point::new(0.0, -10.0);
+    assert_eq!(violations(&f, &m).len(), 1, "{:?}", violations(&f, &m));
 }

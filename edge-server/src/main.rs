@@ -433,10 +433,12 @@ enum PlanCommand {
         /// The Q table (link loads come from its mean bytes per level).
         #[arg(long, env = "A2UAV_QTABLE")]
         qtable: PathBuf,
-        /// Also refuse links overloaded by targets the planner declared
-        /// overloaded (fixed-level baselines such as H-STBA).
+        /// Accept links overloaded only by targets the plan itself declares
+        /// overloaded (fixed-level baselines such as H-STBA, or Greedy when
+        /// even level 100 does not fit). Off by default: a plan file can
+        /// declare anything.
         #[arg(long)]
-        strict: bool,
+        allow_declared_overload: bool,
     },
 }
 
@@ -445,7 +447,7 @@ fn plan_check(
     plan: &std::path::Path,
     mission: &std::path::Path,
     qtable: &PathBuf,
-    strict: bool,
+    allow_declared_overload: bool,
 ) -> anyhow::Result<bool> {
     use a2uav_common::formation::{Formation, OverloadPolicy};
     let q = read_table(qtable)?;
@@ -454,10 +456,10 @@ fn plan_check(
         .with_context(|| format!("{}: cannot read", plan.display()))?;
     let f: Formation =
         serde_json::from_str(&text).with_context(|| format!("{}: not a plan", plan.display()))?;
-    let policy = if strict {
-        OverloadPolicy::Strict
-    } else {
+    let policy = if allow_declared_overload {
         OverloadPolicy::AllowDeclared
+    } else {
+        OverloadPolicy::Strict
     };
     let v = f.violations(&m, &q, policy);
     for e in &v {
@@ -590,6 +592,9 @@ fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
         }
     };
     if let Some(p) = &a.save_mission {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("{}", dir.display()))?;
+        }
         std::fs::write(p, serde_json::to_string_pretty(&mission)?)
             .with_context(|| format!("{}", p.display()))?;
     }
@@ -1029,12 +1034,12 @@ fn main() -> ExitCode {
                 plan,
                 mission,
                 qtable,
-                strict,
+                allow_declared_overload,
             }),
         ..
     }) = &cli.command
     {
-        return match plan_check(plan, mission, qtable, *strict) {
+        return match plan_check(plan, mission, qtable, *allow_declared_overload) {
             Ok(true) => ExitCode::SUCCESS,
             Ok(false) => ExitCode::from(1),
             Err(e) => {

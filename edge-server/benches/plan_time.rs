@@ -16,11 +16,17 @@ use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let path = args
-        .iter()
-        .find(|a| a.ends_with(".json"))
-        .cloned()
-        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../out/q/lite0.json").into());
+    // `cargo bench` runs this from `edge-server/`: a relative path that is
+    // not there is taken from the workspace root, where the README's
+    // commands write `out/`.
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let path = match args.iter().find(|a| a.ends_with(".json")) {
+        Some(p) if std::path::Path::new(p).is_relative() && !std::path::Path::new(p).exists() => {
+            format!("{root}/{p}")
+        }
+        Some(p) => p.clone(),
+        None => format!("{root}/out/q/lite0.json"),
+    };
     let q = if args.iter().any(|a| a == "--synthetic") {
         println!("synthetic Q table (--synthetic): timings only, not the measured profile");
         QTable::synthetic(&[("maritime", 0.3), ("tools", 0.8)])

@@ -7,8 +7,9 @@
 //! with its size and correctness at the assigned level taken from the
 //! analyzer's per-image records, and one ns-3 simulation of the formation
 //! (802.11n 2.4 GHz ad hoc, r_com range, TCP along the tree, channel error
-//! ψ). The simulation reports each task's arrival at σ; Δ is applied
-//! afterwards, so one run serves every deadline. The metric is the paper's:
+//! ψ). The simulation reports each task's arrival at σ, and a UAV drops a
+//! task still unsent at Δ (`NetParams::drop_after_s`, set per scored Δ by
+//! [`crate::sweeps`]), as the agents' uplinks do. The metric is the paper's:
 //! accomplished tasks (on time and correct) over all tasks the targets
 //! would produce, uncovered targets included.
 //!

@@ -3,7 +3,7 @@
 //! | sweep | varies | fixed |
 //! |---|---|---|
 //! | `a` | scenario (every target the same one) | 20 UAVs, 4 targets, Δ = 0.1 s |
-//! | `b` | Δ ∈ {0.06 … 0.1} s (one run per seed serves all) | Urban, 20 UAVs, 4 targets |
+//! | `b` | Δ ∈ {0.06 … 0.1} s (one simulation per Δ: tasks drop at Δ) | Urban, 20 UAVs, 4 targets |
 //! | `c` | UAVs ∈ {6, 12, 18, 24, 30} | 6 targets, Δ = 0.1 s |
 //! | `d` | channel error ψ ∈ {0, 0.05, 0.1, 0.15} | 20 UAVs, 4 targets, Δ = 0.1 s |
 //! | `e` | targets ∈ {10 … 50} | 50 UAVs, Δ = 0.1 s |
@@ -187,12 +187,29 @@ fn file_sha256(path: &Path) -> String {
     h
 }
 
+/// The scenario program and the ns-3 libraries it runs on (the PyPI wheel's
+/// `ns3/lib64` beside it, as `deploy/setup.sh` lays them out): a new wheel
+/// is a new simulator.
+fn ns3_sha256(program: &Path) -> String {
+    let mut parts = vec![file_sha256(program)];
+    let lib = program
+        .parent()
+        .map(|d| d.join("ns3").join("lib64"))
+        .unwrap_or_default();
+    let mut libs: Vec<PathBuf> = std::fs::read_dir(&lib)
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    libs.sort();
+    parts.extend(libs.iter().map(|p| file_sha256(p)));
+    sha256_hex(parts.join(",").as_bytes())
+}
+
 /// Everything that can change one run's result. Its hash names the cache
 /// file, so a result is served again only for the very same inputs: the
 /// instance, seed and planner, the options (tasks, area, link rate, network
 /// parameters including the drop rule, the MILP's limits, levels and
 /// weights), the Q table (its whole content, so also the model and images it
-/// was measured with), the ns-3 scenario program (its binary) and this
+/// was measured with), the ns-3 scenario program and the libraries it links, and this
 /// program itself (the running executable: any rebuild recomputes).
 #[derive(Serialize)]
 struct CacheInputs<'a> {
@@ -226,10 +243,15 @@ fn cache_path(o: &SweepOptions, i: &Instance, seed: u64, planner: &str, q: &QTab
         },
         link_bytes_per_s: o.link_bytes_per_s,
         net: &o.net,
-        milp: format!("{:?}", o.milp),
+        // Only Opt reads the solver settings.
+        milp: if planner == PlannerKind::Opt.name() {
+            format!("{:?}", o.milp)
+        } else {
+            String::new()
+        },
         deltas: &DELTAS,
         qtable_sha256: sha256_hex(q.to_json().as_bytes()),
-        ns3_sha256: file_sha256(&o.ns3),
+        ns3_sha256: ns3_sha256(&o.ns3),
         code_sha256: file_sha256(&exe),
     };
     let key = sha256_hex(
@@ -520,17 +542,22 @@ mod tests {
         let mut q3 = q.clone();
         q3.model = "efficientnet-lite1".into();
         keys.push(cache_path(&o, i, 1, "greedy", &q3));
-        let tweak = |f: &dyn Fn(&mut SweepOptions)| {
+        let tweak_for = |planner: &str, f: &dyn Fn(&mut SweepOptions)| {
             let mut o2 = opts();
             f(&mut o2);
-            cache_path(&o2, i, 1, "greedy", &q)
+            cache_path(&o2, i, 1, planner, &q)
         };
+        let tweak = |f: &dyn Fn(&mut SweepOptions)| tweak_for("greedy", f);
         keys.push(tweak(&|o| o.net.tcp = "end-to-end".into()));
         keys.push(tweak(&|o| o.net.rts_cts = false));
-        keys.push(tweak(&|o| {
+        // The solver's settings key Opt's runs (and only Opt's).
+        let opt = tweak_for("opt", &|_| {});
+        keys.push(opt.clone());
+        keys.push(tweak_for("opt", &|o| {
             o.milp.time_limit = std::time::Duration::from_secs(5)
         }));
-        keys.push(tweak(&|o| o.milp.beta = 0.5));
+        keys.push(tweak_for("opt", &|o| o.milp.beta = 0.5));
+        assert_eq!(tweak(&|o| o.milp.beta = 0.5), base);
         keys.push(tweak(&|o| o.tasks_per_target = 11));
         keys.push(tweak(&|o| o.link_bytes_per_s = 2e6));
         // Another scenario program (here: a file that exists vs one that does not).

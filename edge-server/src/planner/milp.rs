@@ -19,12 +19,13 @@
 //! budget are removed beforehand (the assignment re-checks per UAV).
 //!
 //! Objective: maximise α·(accuracy flow **into** σ) + β·(targets covered)
-//! − η·(distance flown from σ), with α the mission's `alpha` (the weight
-//! Greedy's Cost_α gives accuracy). The accuracy flow into σ equals
-//! Σ fps·Q(s_t,l)·x[t][l] by conservation, so that sum is what carries α.
-//! β and η are small tie-breakers of our own (prefer covering a target at
-//! equal accuracy; prefer nearer positions at equal value), documented in
-//! [`MilpOptions`].
+//! − η·(distance flown from σ), with α the mission's `alpha`. The accuracy
+//! flow into σ equals Σ fps·Q(s_t,l)·x[t][l] by conservation, so that sum
+//! is what carries α. β and η are small tie-breakers of our own (prefer
+//! covering a target at equal accuracy; prefer nearer positions at equal
+//! value), documented in [`MilpOptions`]; there is no (1 − α)·fleet-use
+//! term as in Greedy's Cost_α, so α only sets accuracy against β and η
+//! (α = 0 leaves Opt indifferent to accuracy).
 //!
 //! Deviations from the printed model, each for a reason:
 //! - η is charged on each occupied candidate's distance from σ, not from
@@ -36,11 +37,11 @@
 //!   after the assignment still uses the true start.
 //! - Levels: the MILP chooses among 11 levels (1, 10, …, 100) plus the
 //!   levels Greedy picked, not all 100: every level is one binary per
-//!   target, so this is 11 binaries per target instead of 100, while the measured
-//!   Q curves are smooth between them (`MilpOptions::levels` takes any set,
-//!   all 100 included).
-//!   Greedy's levels are included so that Greedy's formation is a feasible
-//!   start and Opt can never score below it in its own objective.
+//!   target, so this is 11 binaries per target instead of 100
+//!   (`MilpOptions::levels` takes any set, all 100 included). Greedy's
+//!   levels are added so that the choice Greedy made for each target is
+//!   open to Opt too, and its formation can be offered to HiGHS as a start
+//!   (HiGHS may reject it, e.g. where Greedy declared a target overloaded).
 //!
 //! Corrections to the printed model:
 //! 1. its objective sums the accuracy flow *out of* σ, which conservation

@@ -89,7 +89,10 @@ pub struct RunResult {
     pub plan_ms: f64,
     pub covered: usize,
     pub tasks: usize,
+    /// Tasks that reached σ in the simulation of the last of `deltas_s`
+    /// (the largest Δ scored).
     pub delivered: usize,
+    /// ns-3 wall time, summed over the simulations of `deltas_s`.
     pub sim_wall_ms: u64,
 }
 

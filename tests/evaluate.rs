@@ -97,6 +97,17 @@ fn one_small_point_runs_every_planner_through_ns3() {
         .map(|r| r[9].parse::<f64>().unwrap())
         .fold(0.0, f64::max);
     assert!(best > 10.0, "{csv}");
+    // The paired comparison: Greedy against its best STBA on both seeds.
+    let paired = std::fs::read_to_string(eval.join("point-paired.csv")).unwrap();
+    let p: Vec<&str> = paired
+        .lines()
+        .nth(1)
+        .expect("one paired row")
+        .split(',')
+        .collect();
+    assert!(p[4].starts_with("stba-"), "{paired}");
+    assert_eq!(p[5], "2", "paired over both seeds: {paired}");
+    assert!(stdout.contains("Greedy − best STBA"), "{stdout}");
     for f in ["point.png", "point.svg"] {
         assert!(std::fs::metadata(eval.join(f)).unwrap().len() > 1000, "{f}");
     }

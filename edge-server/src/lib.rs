@@ -11,6 +11,7 @@
 //! - [`control`]: the MAVLink control plane (fleet tracking, TIMESYNC, parallel mission upload).
 //! - [`orchestrate`]: `serve --mission`: plan, push over MAVLink, serve.
 //! - [`evaluate`], [`sweeps`]: the paper's experiments with ns-3 as the network (`evaluate`).
+//! - [`paired`]: Greedy − best STBA on the same seeds, with its interval.
 //! - [`config`]: `edge.toml` + flags.
 pub mod analyzer;
 pub mod classifier;
@@ -19,6 +20,7 @@ pub mod control;
 pub mod evaluate;
 pub mod model;
 pub mod orchestrate;
+pub mod paired;
 pub mod planner;
 pub mod plots;
 pub mod preprocess;

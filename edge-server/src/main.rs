@@ -228,6 +228,30 @@ fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
             r.planner, r.label, r.delta_s, r.accomplished_pct, r.ci95, r.plan_ms
         );
     }
+    let paired = a2uav_edge::paired::greedy_vs_best_stba(&results);
+    if !paired.is_empty() {
+        let p = a.out.join(format!("{}-paired.csv", a.sweep));
+        std::fs::write(&p, a2uav_edge::paired::to_csv(&paired))
+            .with_context(|| format!("{}", p.display()))?;
+        println!("wrote {}", p.display());
+        println!("Greedy − best STBA, paired over the same seeds (percentage points):");
+        for r in &paired {
+            println!(
+                "  {:<18} Δ = {} s  vs {:<7} {:+6.1} ± {:4.1}  (n = {} seeds) {}",
+                r.label,
+                r.delta_s,
+                r.baseline,
+                r.mean_diff_pts,
+                r.ci95_pts,
+                r.seeds,
+                if r.significant {
+                    "significant"
+                } else {
+                    "not significant: the interval holds 0"
+                }
+            );
+        }
+    }
     for e in &errors {
         eprintln!("a2uav-edge: run failed: {e}");
     }

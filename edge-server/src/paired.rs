@@ -1,0 +1,214 @@
+//! Paired comparison of planners: Greedy against the best STBA variant on
+//! the *same* seeds (the same missions, the same task images), at every
+//! point of a sweep.
+//!
+//! Per seed s the difference d_s = Greedy_s − STBA_s (accomplished %, so in
+//! percentage points) removes what the seed itself contributes (how many
+//! targets happen to be reachable), which is most of the spread between
+//! seeds; the mean of d_s comes with a 95 % Student-t interval over the n
+//! seeds both planners ran. A difference is called significant only when
+//! the interval excludes 0 (and n ≥ 2).
+//!
+//! "Best STBA" is the variant (H, M or L) with the highest mean on those
+//! seeds, chosen after seeing them: that choice favours the baseline, so a
+//! significant positive difference is conservative for Greedy.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::evaluate::mean_ci95;
+use crate::sweeps::RunResult;
+
+/// Greedy − best STBA at one point of a sweep.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PairedRow {
+    pub sweep: String,
+    pub x: f64,
+    pub label: String,
+    pub delta_s: f64,
+    /// The STBA variant compared against.
+    pub baseline: String,
+    /// Seeds both planners ran.
+    pub seeds: usize,
+    /// Mean of Greedy − baseline over those seeds, percentage points.
+    pub mean_diff_pts: f64,
+    /// Half-width of the 95 % interval of that mean.
+    pub ci95_pts: f64,
+    pub significant: bool,
+}
+
+fn pct_at(r: &RunResult, delta: f64) -> Option<f64> {
+    let j = r.deltas_s.iter().position(|d| (d - delta).abs() < 1e-12)?;
+    r.accomplished_pct.get(j).copied()
+}
+
+/// Greedy against its best STBA variant at every (sweep, x, Δ) where both
+/// ran on at least one common seed.
+pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
+    // (sweep, x) → (label, x, Δ → planner → seed → accomplished %).
+    type Seeds = BTreeMap<u64, f64>;
+    type ByDelta = BTreeMap<i64, BTreeMap<String, Seeds>>;
+    let mut points: BTreeMap<(String, i64), (String, f64, ByDelta)> = BTreeMap::new();
+    for r in results {
+        let key = (r.instance.sweep.clone(), (r.instance.x * 1e6) as i64);
+        let entry = points
+            .entry(key)
+            .or_insert_with(|| (r.instance.label.clone(), r.instance.x, BTreeMap::new()));
+        for &d in &r.deltas_s {
+            if let Some(p) = pct_at(r, d) {
+                entry
+                    .2
+                    .entry((d * 1e6).round() as i64)
+                    .or_default()
+                    .entry(r.planner.clone())
+                    .or_default()
+                    .insert(r.seed, p);
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    for ((sweep, _), (label, x, by_delta)) in points {
+        for (d, planners) in by_delta {
+            let Some(greedy) = planners.get("greedy") else {
+                continue;
+            };
+            // The best STBA variant over the seeds it shares with Greedy.
+            let best = planners
+                .iter()
+                .filter(|(name, _)| name.starts_with("stba"))
+                .filter_map(|(name, seeds)| {
+                    let diffs: Vec<f64> = greedy
+                        .iter()
+                        .filter_map(|(s, g)| seeds.get(s).map(|b| g - b))
+                        .collect();
+                    let shared: Vec<f64> = greedy
+                        .keys()
+                        .filter_map(|s| seeds.get(s).copied())
+                        .collect();
+                    (!diffs.is_empty()).then(|| {
+                        let mean = shared.iter().sum::<f64>() / shared.len() as f64;
+                        (name.clone(), mean, diffs)
+                    })
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let Some((baseline, _, diffs)) = best else {
+                continue;
+            };
+            let (mean, ci) = mean_ci95(&diffs);
+            rows.push(PairedRow {
+                sweep: sweep.clone(),
+                x,
+                label: label.clone(),
+                delta_s: d as f64 / 1e6,
+                baseline,
+                seeds: diffs.len(),
+                mean_diff_pts: mean,
+                ci95_pts: ci,
+                significant: diffs.len() >= 2 && mean.abs() > ci,
+            });
+        }
+    }
+    rows
+}
+
+/// The rows as CSV.
+pub fn to_csv(rows: &[PairedRow]) -> String {
+    let mut s = String::from(
+        "sweep,x,label,delta_s,baseline,seeds,greedy_minus_baseline_pts,ci95_pts,significant\n",
+    );
+    for r in rows {
+        s += &format!(
+            "{},{},\"{}\",{},{},{},{:.3},{:.3},{}\n",
+            r.sweep,
+            r.x,
+            r.label,
+            r.delta_s,
+            r.baseline,
+            r.seeds,
+            r.mean_diff_pts,
+            r.ci95_pts,
+            r.significant
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sweeps::Instance;
+
+    fn run(planner: &str, seed: u64, pct: f64) -> RunResult {
+        RunResult {
+            instance: Instance {
+                sweep: "d".into(),
+                x: 0.05,
+                label: "ψ = 0.05".into(),
+                uavs: 20,
+                targets: 4,
+                scenarios: vec!["urban".into()],
+                psi: 0.05,
+            },
+            seed,
+            planner: planner.into(),
+            deltas_s: vec![0.1],
+            accomplished_pct: vec![pct],
+            plan_ms: 1.0,
+            covered: 1,
+            tasks: 10,
+            delivered: 10,
+            sim_wall_ms: 1,
+        }
+    }
+
+    #[test]
+    fn pairs_by_seed_against_the_best_stba() {
+        // Seeds differ a lot (10 vs 40 %), Greedy is 2–3 points above M-STBA
+        // on each: unpaired intervals would overlap, the paired one does not.
+        let rs = vec![
+            run("greedy", 1, 12.0),
+            run("greedy", 2, 43.0),
+            run("greedy", 3, 27.5),
+            run("stba-m", 1, 10.0),
+            run("stba-m", 2, 40.0),
+            run("stba-m", 3, 25.0),
+            run("stba-l", 1, 5.0),
+            run("stba-l", 2, 35.0),
+            run("stba-l", 3, 20.0),
+            // A seed only one planner ran is left out of the pairs.
+            run("greedy", 4, 90.0),
+        ];
+        let rows = greedy_vs_best_stba(&rs);
+        assert_eq!(rows.len(), 1);
+        let r = &rows[0];
+        assert_eq!(r.baseline, "stba-m");
+        assert_eq!(r.seeds, 3);
+        assert!((r.mean_diff_pts - 2.5).abs() < 1e-9, "{r:?}");
+        // d = 2, 3, 2.5: s = 0.5, t(2) = 4.303 → 4.303 · 0.5 / √3.
+        assert!(
+            (r.ci95_pts - 4.303 * 0.5 / 3f64.sqrt()).abs() < 1e-9,
+            "{r:?}"
+        );
+        assert!(r.significant);
+        assert!(to_csv(&rows).lines().nth(1).unwrap().starts_with("d,0.05,"));
+    }
+
+    #[test]
+    fn a_difference_whose_interval_holds_zero_is_not_significant() {
+        let rs = vec![
+            run("greedy", 1, 12.0),
+            run("greedy", 2, 30.0),
+            run("stba-h", 1, 15.0),
+            run("stba-h", 2, 28.0),
+        ];
+        let r = &greedy_vs_best_stba(&rs)[0];
+        assert!((r.mean_diff_pts + 0.5).abs() < 1e-9);
+        assert!(!r.significant, "{r:?}");
+        // One seed: no interval, never significant.
+        let r =
+            &greedy_vs_best_stba(&rs[..1].iter().chain(&rs[2..3]).cloned().collect::<Vec<_>>())[0];
+        assert_eq!(r.seeds, 1);
+        assert!(!r.significant);
+    }
+}

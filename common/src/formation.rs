@@ -68,6 +68,17 @@ pub struct TargetOut {
     pub scenario: String,
 }
 
+impl From<&crate::mission::TargetSpec> for TargetOut {
+    fn from(t: &crate::mission::TargetSpec) -> Self {
+        Self {
+            id: t.id,
+            x: t.x,
+            y: t.y,
+            scenario: t.scenario.clone(),
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Formation {
     pub planner: String,
@@ -156,6 +167,16 @@ pub enum OverloadPolicy {
 }
 
 impl Formation {
+    /// The UAVs with a role in the plan (watchers and relays).
+    pub fn active_uavs(&self) -> impl Iterator<Item = &UavPlan> {
+        self.uavs.iter().filter(|u| u.role != PlanRole::Idle)
+    }
+
+    /// UAV `id` if the plan gives it a role.
+    fn active_uav(&self, id: u32) -> Option<&UavPlan> {
+        self.active_uavs().find(|u| u.id == id)
+    }
+
     /// Checks the plan against the mission with [`OverloadPolicy::AllowDeclared`]
     /// and returns the first violation. See [`Formation::violations`].
     pub fn validate(&self, m: &Mission, q: &QTable) -> Result<(), FormationError> {
@@ -199,13 +220,9 @@ impl Formation {
                 out.push(FormationError::UnknownUav(u.id));
             }
         }
-        let active = |id: u32| {
-            self.uavs
-                .iter()
-                .find(|u| u.id == id && u.role != PlanRole::Idle)
-        };
+        let active = |id: u32| self.active_uav(id);
         let mut watched = BTreeSet::new();
-        for u in self.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
+        for u in self.active_uavs() {
             match u.next_hop {
                 Some(NextHop::Uav(p)) if active(p).is_none() => {
                     out.push(FormationError::BadNextHop { uav: u.id, hop: p });
@@ -342,11 +359,7 @@ impl Formation {
         policy: OverloadPolicy,
         out: &mut Vec<FormationError>,
     ) {
-        let active = |id: u32| {
-            self.uavs
-                .iter()
-                .find(|u| u.id == id && u.role != PlanRole::Idle)
-        };
+        let active = |id: u32| self.active_uav(id);
         let declared: BTreeSet<u32> = self
             .predictions
             .iter()

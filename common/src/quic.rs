@@ -222,7 +222,7 @@ pub fn transport_config() -> quinn::TransportConfig {
 }
 
 /// quinn's default per-stream receive window (1.25 MB: 100 ms at 100 Mbit/s).
-const DEFAULT_STREAM_WINDOW: u64 = 1_250_000;
+const DEFAULT_STREAM_WINDOW: u32 = 1_250_000;
 
 /// The per-stream receive window a task receiver advertises: quinn's default,
 /// but never more than the payload limit, so that an oversize frame cannot
@@ -230,8 +230,8 @@ const DEFAULT_STREAM_WINDOW: u64 = 1_250_000;
 /// [`STOP_REFUSED`]). Legal frames longer than the window still arrive; their
 /// tail waits for the credit the receiver grants as it reads.
 pub fn stream_window(limits: &Limits) -> quinn::VarInt {
-    let w = (limits.max_payload as u64).clamp(1, DEFAULT_STREAM_WINDOW);
-    quinn::VarInt::from_u64(w).unwrap_or(quinn::VarInt::from_u32(1 << 20))
+    let w = u32::try_from(limits.max_payload).unwrap_or(u32::MAX);
+    quinn::VarInt::from_u32(w.clamp(1, DEFAULT_STREAM_WINDOW))
 }
 
 impl FleetTls {

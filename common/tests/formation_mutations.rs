@@ -74,16 +74,7 @@ fn plan() -> Formation {
         edge: m.edge,
         r_com: m.r_com,
         r_sens: m.r_sens,
-        targets: m
-            .targets
-            .iter()
-            .map(|t| TargetOut {
-                id: t.id,
-                x: t.x,
-                y: t.y,
-                scenario: t.scenario.clone(),
-            })
-            .collect(),
+        targets: m.targets.iter().map(TargetOut::from).collect(),
         uavs: vec![
             u(
                 1,

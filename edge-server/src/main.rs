@@ -490,11 +490,7 @@ fn plan_check(
         println!("{}: {e}", plan.display());
     }
     if v.is_empty() {
-        let active = f
-            .uavs
-            .iter()
-            .filter(|u| u.role != a2uav_common::formation::PlanRole::Idle)
-            .count();
+        let active = f.active_uavs().count();
         println!(
             "{}: valid for {} ({} active UAVs, {} targets)",
             plan.display(),
@@ -662,11 +658,7 @@ fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
         if let Some(dir) = &a.qgc {
             write_qgc(&f, dir, &a.home, a.altitude)?;
         }
-        let active = f
-            .uavs
-            .iter()
-            .filter(|u| u.role != a2uav_common::formation::PlanRole::Idle)
-            .count();
+        let active = f.active_uavs().count();
         println!(
             "{:<8} {:>4}/{:<3} {:>6} {:>9.2} {:>11.1}% {:>10.2} {:>8}",
             f.planner,

@@ -38,11 +38,6 @@ pub struct PairedRow {
     pub significant: bool,
 }
 
-fn pct_at(r: &RunResult, delta: f64) -> Option<f64> {
-    let j = r.deltas_s.iter().position(|d| (d - delta).abs() < 1e-12)?;
-    r.accomplished_pct.get(j).copied()
-}
-
 /// Greedy against its best STBA variant at every (sweep, x, Δ) where both
 /// ran on at least one common seed.
 pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
@@ -56,7 +51,7 @@ pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
             .entry(key)
             .or_insert_with(|| (r.instance.label.clone(), r.instance.x, BTreeMap::new()));
         for &d in &r.deltas_s {
-            if let Some(p) = pct_at(r, d) {
+            if let Some(p) = r.pct_at(d) {
                 entry
                     .2
                     .entry((d * 1e6).round() as i64)
@@ -78,16 +73,14 @@ pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
                 .iter()
                 .filter(|(name, _)| name.starts_with("stba"))
                 .filter_map(|(name, seeds)| {
-                    let diffs: Vec<f64> = greedy
+                    // (Greedy, this variant) on each seed both ran.
+                    let pairs: Vec<(f64, f64)> = greedy
                         .iter()
-                        .filter_map(|(s, g)| seeds.get(s).map(|b| g - b))
+                        .filter_map(|(s, g)| seeds.get(s).map(|b| (*g, *b)))
                         .collect();
-                    let shared: Vec<f64> = greedy
-                        .keys()
-                        .filter_map(|s| seeds.get(s).copied())
-                        .collect();
-                    (!diffs.is_empty()).then(|| {
-                        let mean = shared.iter().sum::<f64>() / shared.len() as f64;
+                    (!pairs.is_empty()).then(|| {
+                        let mean = pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64;
+                        let diffs = pairs.iter().map(|(g, b)| g - b).collect::<Vec<_>>();
                         (name.clone(), mean, diffs)
                     })
                 })

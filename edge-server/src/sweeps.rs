@@ -96,6 +96,17 @@ pub struct RunResult {
     pub sim_wall_ms: u64,
 }
 
+impl RunResult {
+    /// Accomplished % at deadline `delta`, if this run was scored at it.
+    pub fn pct_at(&self, delta: f64) -> Option<f64> {
+        let j = self
+            .deltas_s
+            .iter()
+            .position(|d| (d - delta).abs() < 1e-12)?;
+        self.accomplished_pct.get(j).copied()
+    }
+}
+
 /// The instances of a sweep.
 pub fn instances(sweep: &str, all: &[String], o: &SweepOptions) -> Result<Vec<Instance>, String> {
     let inst = |x: f64, label: String, uavs, targets, scenarios: Vec<String>, psi| Instance {
@@ -438,13 +449,7 @@ pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
         for d in scored_deltas(&sweep) {
             let v: Vec<f64> = rs
                 .iter()
-                .map(|r| {
-                    r.deltas_s
-                        .iter()
-                        .position(|x| (x - DELTAS[d]).abs() < 1e-12)
-                        .and_then(|j| r.accomplished_pct.get(j).copied())
-                        .unwrap_or(f64::NAN)
-                })
+                .map(|r| r.pct_at(DELTAS[d]).unwrap_or(f64::NAN))
                 .collect();
             let (m, h) = mean_ci95(&v);
             rows.push(Row {

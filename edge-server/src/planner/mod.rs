@@ -149,16 +149,7 @@ pub fn plan_with(
         edge: m.edge,
         r_com: m.r_com,
         r_sens: m.r_sens,
-        targets: m
-            .targets
-            .iter()
-            .map(|t| TargetOut {
-                id: t.id,
-                x: t.x,
-                y: t.y,
-                scenario: t.scenario.clone(),
-            })
-            .collect(),
+        targets: m.targets.iter().map(TargetOut::from).collect(),
         uavs,
         predictions,
         expected_accomplished_per_s: expected,

@@ -19,6 +19,9 @@ pub enum DropReason {
     /// QUIC only: sent, but its deadline passed before the next hop had it
     /// all; the stream was reset.
     ExpiredInFlight,
+    /// QUIC only: the next hop stopped the stream with `STOP_REFUSED`
+    /// (the frame is over its limits, or malformed).
+    Refused,
     /// Still queued when the shutdown flush time ran out.
     Shutdown,
     /// The JPEG encoder failed on the frame.

@@ -16,7 +16,7 @@ use std::time::Duration;
 use a2uav_common::clock::now_us;
 use a2uav_common::deadline::on_time;
 use a2uav_common::fleet::NextHop;
-use a2uav_common::quic::{FleetTls, Identity, RESET_EXPIRED};
+use a2uav_common::quic::{FleetTls, Identity, RESET_EXPIRED, STOP_REFUSED};
 use tokio::sync::{Semaphore, mpsc, watch};
 use tokio::task::JoinSet;
 use tokio::time::{Instant, sleep, sleep_until, timeout};
@@ -42,6 +42,8 @@ async fn resolve(addr: &str) -> Option<SocketAddr> {
 enum Outcome {
     Delivered(usize),
     Expired,
+    /// The next hop stopped the stream with `STOP_REFUSED` (over its limits).
+    Refused,
     /// Connection lost before the peer had it: try again.
     Retry(QueuedTask),
     Shutdown,
@@ -66,19 +68,26 @@ async fn send_one(
     let _ = stream.set_priority(prio);
     let len = task.frame.len();
     let mut hard_stop = hard_stop;
+    // Err(Some(code)): the next hop stopped the stream with `code`.
     let delivered = async {
-        stream.write_all(&task.frame).await.map_err(|_| ())?;
-        stream.finish().map_err(|_| ())?;
+        match stream.write_all(&task.frame).await {
+            Ok(()) => {}
+            Err(quinn::WriteError::Stopped(code)) => return Err(Some(code)),
+            Err(_) => return Err(None),
+        }
+        stream.finish().map_err(|_| None)?;
         match stream.stopped().await {
             Ok(None) => Ok(()),
-            _ => Err(()),
+            Ok(Some(code)) => Err(Some(code)),
+            Err(_) => Err(None),
         }
     };
     tokio::select! {
         r = delivered => match r {
             Ok(()) => Outcome::Delivered(len),
-            Err(()) if conn.close_reason().is_some() => Outcome::Retry(task),
-            Err(()) => Outcome::Expired,
+            Err(Some(code)) if code == STOP_REFUSED.into() => Outcome::Refused,
+            Err(_) if conn.close_reason().is_some() => Outcome::Retry(task),
+            Err(_) => Outcome::Expired,
         },
         () = sleep_until(expires) => {
             let _ = stream.reset(RESET_EXPIRED.into());
@@ -135,6 +144,7 @@ pub async fn run(
             s.bytes_sent += n as u64;
         }),
         Ok(Outcome::Expired) => stats.drop_task(DropReason::ExpiredInFlight),
+        Ok(Outcome::Refused) => stats.drop_task(DropReason::Refused),
         Ok(Outcome::Retry(t)) => {
             let _ = retry_tx.send(t);
         }

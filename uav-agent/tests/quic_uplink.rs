@@ -1,10 +1,12 @@
 //! The QUIC uplink against a real quinn peer: every task is one stream and
 //! arrives whole; a task the next hop has not acknowledged in full by its
 //! deadline (here: a stalled peer that grants 4 KiB per stream and never
-//! reads) is reset and counted `expired_in_flight`.
+//! reads) is reset and counted `expired_in_flight`; a task the project's
+//! own receiver refuses (over its payload limit) is counted `refused`.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use a2uav_agent::stats::{DropReason, StatsHandle};
@@ -13,7 +15,7 @@ use a2uav_agent::uplink_quic;
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
 use a2uav_common::fleet::NextHop;
-use a2uav_common::quic::{FleetTls, Identity, certs};
+use a2uav_common::quic::{FleetTls, Identity, OnRefused, Routes, certs, receive};
 use a2uav_common::uav_to_edge::{Limits, Task, TaskHeader, encode};
 use tokio::sync::{mpsc, watch};
 
@@ -36,17 +38,40 @@ fn task(seq: u64) -> QueuedTask {
     }
 }
 
-/// Runs the uplink of UAV 2 against a server that reads streams or not;
-/// returns the stats and the frames the server read.
-async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
-    let dir = std::env::temp_dir().join(format!("a2uav-quic-uplink-{}-{read}", std::process::id()));
+/// The next hop the uplink talks to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Peer {
+    /// Reads every stream.
+    Reads,
+    /// 4 KiB of credit per stream, never read.
+    Stalls,
+    /// The project's own receiver (`quic::receive`) with a 4 KiB payload
+    /// limit: every 20 kB task is over it.
+    Refuses,
+}
+
+/// Runs the uplink of UAV 2 against `peer`; returns the stats and the
+/// frames the server read whole.
+async fn run(peer: Peer) -> (a2uav_agent::stats::AgentStats, usize) {
+    let read = peer == Peer::Reads;
+    let dir =
+        std::env::temp_dir().join(format!("a2uav-quic-uplink-{}-{peer:?}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     certs::init(&dir, 1).unwrap();
     certs::issue(&dir, Identity::Edge, 1).unwrap();
     certs::issue(&dir, Identity::Uav(2), 1).unwrap();
     let server = FleetTls::load(&dir, Identity::Edge).unwrap();
-    let mut sc = server.server_config(&Limits::default()).unwrap();
-    if !read {
+    let small = Limits {
+        max_payload: 4096,
+        ..Limits::default()
+    };
+    let limits = if peer == Peer::Refuses {
+        small
+    } else {
+        Limits::default()
+    };
+    let mut sc = server.server_config(&limits).unwrap();
+    if peer == Peer::Stalls {
         // A stalled next hop: 4 KiB of credit per stream, never read, so no
         // 20 kB task can be acknowledged in full.
         let mut t = a2uav_common::quic::transport_config();
@@ -57,6 +82,13 @@ async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
     let addr = ep.local_addr().unwrap();
     let (got_tx, mut got_rx) = mpsc::unbounded_channel::<usize>();
     tokio::spawn(async move {
+        if peer == Peer::Refuses {
+            let (frames, _keep) = mpsc::channel(64);
+            let refused: OnRefused = Arc::new(|_| {});
+            let incoming = ep.accept().await.unwrap();
+            receive(incoming, small, Routes::members([2]), frames, refused).await;
+            return;
+        }
         let conn = ep.accept().await.unwrap().await.unwrap();
         let mut held = Vec::new();
         while let Ok(mut s) = conn.accept_uni().await {
@@ -80,10 +112,15 @@ async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
     });
     let stats = StatsHandle::default();
     // Reading: a deadline no loopback transfer misses, so every task must
-    // arrive. Stalled: 2 s, far beyond the connection set-up, so each task
-    // is sent before its deadline and only then expires in flight.
+    // arrive (or, refused, be refused rather than expire). Stalled: 2 s, far
+    // beyond the connection set-up, so each task is sent before its
+    // deadline and only then expires in flight.
     let cfg = UplinkConfig {
-        deadline_us: if read { 60_000_000 } else { 2_000_000 },
+        deadline_us: if peer == Peer::Stalls {
+            2_000_000
+        } else {
+            60_000_000
+        },
         flush: Duration::from_secs(2),
     };
     let tls = FleetTls::load(&dir, Identity::Uav(2)).unwrap();
@@ -128,7 +165,7 @@ async fn run(read: bool) -> (a2uav_agent::stats::AgentStats, usize) {
 
 #[tokio::test]
 async fn every_task_is_one_stream_and_arrives_whole() {
-    let (st, read) = run(true).await;
+    let (st, read) = run(Peer::Reads).await;
     assert_eq!(st.sent, 10, "{st:?}");
     assert_eq!(read, 10);
     assert_eq!(st.dropped_total(), 0, "{st:?}");
@@ -136,11 +173,19 @@ async fn every_task_is_one_stream_and_arrives_whole() {
 
 #[tokio::test]
 async fn streams_not_acknowledged_by_the_deadline_are_reset_and_counted() {
-    let (st, _) = run(false).await;
+    let (st, _) = run(Peer::Stalls).await;
     assert_eq!(st.sent, 0, "{st:?}");
     assert_eq!(
         st.dropped.get(&DropReason::ExpiredInFlight),
         Some(&10),
         "{st:?}"
     );
+}
+
+#[tokio::test]
+async fn frames_the_next_hop_refuses_are_counted_as_refused_not_expired() {
+    let (st, _) = run(Peer::Refuses).await;
+    assert_eq!(st.sent, 0, "{st:?}");
+    assert_eq!(st.dropped.get(&DropReason::Refused), Some(&10), "{st:?}");
+    assert_eq!(st.dropped_total(), 10, "{st:?}");
 }

@@ -29,8 +29,17 @@
 //! - **TIMESYNC** at every tick (1 Hz) to every live UAV, feeding
 //!   [`ClockOffsets`], and the edge's own heartbeat.
 //! - **Mission uploads**: a batch of [`MissionSender`]s, one per UAV, all
-//!   in flight at once; a second request waits until the first is done. A UAV that
-//!   refuses or never answers ends with its error in [`Action::Uploaded`].
+//!   in flight at once; a second request waits until the first is done. A
+//!   UAV that refuses its mission or never answers keeps the one it has (the
+//!   agent's receiver only replaces a mission that completes and decodes),
+//!   is retried [`ControllerConfig::retry_after`] later, and after
+//!   [`ControllerConfig::push_attempts`] failed attempts (or at once, when
+//!   it is not alive when its retry is due) is **excluded**: a
+//!   `uav_excluded` event, its error in [`Action::Uploaded`], and
+//!   [`UavStatus::available`] false, so no plan uses it, until it is lost
+//!   and comes back steady (a restarted agent gets a fresh chance). The
+//!   error reported is the vehicle's refusal if it refused at any attempt,
+//!   else the timeout.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
@@ -67,6 +76,10 @@ pub struct ControllerConfig {
     pub rejoin_after: Duration,
     /// Heartbeat and TIMESYNC period.
     pub tick: Duration,
+    /// Upload attempts per UAV and batch before the UAV is excluded.
+    pub push_attempts: u32,
+    /// Wait between a failed attempt and the next.
+    pub retry_after: Duration,
 }
 
 impl Default for ControllerConfig {
@@ -76,6 +89,8 @@ impl Default for ControllerConfig {
             settle: Duration::from_millis(300),
             rejoin_after: Duration::from_secs(5),
             tick: Duration::from_secs(1),
+            push_attempts: 3,
+            retry_after: Duration::from_secs(1),
         }
     }
 }
@@ -142,6 +157,9 @@ pub struct UavStatus {
     pub clock_offset_ms: Option<f64>,
     /// Times this UAV was declared lost.
     pub losses: u32,
+    /// Refused or missed its mission `push_attempts` times in a row; not
+    /// offered to the planner until it is lost and rejoins.
+    pub excluded: bool,
     /// Alive and, if it was lost or joined late, steady for `rejoin_after`:
     /// a UAV the planner may use.
     pub available: bool,
@@ -165,6 +183,15 @@ struct Uav {
 struct Batch {
     id: u64,
     senders: BTreeMap<u8, MissionSender>,
+    /// Each UAV's items, for a retry.
+    items: BTreeMap<u8, Vec<MISSION_ITEM_INT_DATA>>,
+    /// Attempts started per UAV.
+    attempts: BTreeMap<u8, u32>,
+    /// Failed UAVs waiting for their next attempt.
+    retry_at: BTreeMap<u8, Instant>,
+    /// The first refusal per UAV: what a later timeout reports instead
+    /// (the vehicle's own answer says more than its silence after it).
+    refusal: BTreeMap<u8, UploadError>,
     results: Vec<(u8, Result<(), UploadError>)>,
 }
 
@@ -216,6 +243,7 @@ impl FleetController {
                 on_station: false,
                 clock_offset_ms: None,
                 losses: 0,
+                excluded: false,
                 available: false,
                 battery_s_left: None,
             },
@@ -267,7 +295,7 @@ impl FleetController {
             if let Some(s) = b.senders.get_mut(&id) {
                 let out = s.handle(now.mono, from, msg);
                 let progress = s.progress;
-                self.sender_outputs(id, out, progress);
+                self.sender_outputs(now.mono, id, out, progress);
             }
         }
         match msg {
@@ -325,29 +353,89 @@ impl FleetController {
         }
     }
 
-    fn sender_outputs(&mut self, id: u8, out: Vec<SenderOutput>, progress: usize) {
+    fn sender_outputs(&mut self, now: Instant, id: u8, out: Vec<SenderOutput>, progress: usize) {
         for o in out {
             match o {
                 SenderOutput::Send { peer, msg } => self.actions.push_back(Action::Send {
                     to: Some(peer.0),
                     msg,
                 }),
-                SenderOutput::Finished(result) => {
-                    self.event(
-                        "mission_pushed",
-                        json!({ "uav": id, "ok": result.is_ok(), "error": result.err().map(|e| e.to_string()) }),
-                    );
-                    self.actions.push_back(Action::Uploaded {
-                        uav: id,
-                        result,
-                        progress,
-                    });
-                    if let Some(b) = self.batch.as_mut() {
-                        b.results.push((id, result));
-                    }
-                }
+                SenderOutput::Finished(result) => self.finished(now, id, result, progress),
             }
         }
+    }
+
+    /// One attempt of `id` ended: done, retried later, or excluded.
+    fn finished(&mut self, now: Instant, id: u8, result: Result<(), UploadError>, progress: usize) {
+        let (max, retry_after) = (self.cfg.push_attempts.max(1), self.cfg.retry_after);
+        let Some(b) = self.batch.as_mut() else {
+            return;
+        };
+        let attempt = b.attempts.get(&id).copied().unwrap_or(1);
+        let error = result.err().map(|e| e.to_string());
+        if let Err(e @ UploadError::Rejected(_)) = result {
+            b.refusal.entry(id).or_insert(e);
+        }
+        let retry = result.is_err() && attempt < max;
+        if retry {
+            b.retry_at.insert(id, now + retry_after);
+        }
+        self.event(
+            "mission_pushed",
+            json!({ "uav": id, "ok": result.is_ok(), "error": error, "attempt": attempt, "retry": retry }),
+        );
+        if !retry {
+            self.conclude(id, result, attempt, progress);
+        }
+    }
+
+    /// `id`'s last attempt ended with `result`: report it, excluding the
+    /// UAV on failure.
+    fn conclude(&mut self, id: u8, result: Result<(), UploadError>, attempt: u32, progress: usize) {
+        let Some(b) = self.batch.as_mut() else {
+            return;
+        };
+        b.retry_at.remove(&id);
+        let result = match (result, b.refusal.get(&id)) {
+            (Err(UploadError::Timeout), Some(r)) => Err(*r),
+            (r, _) => r,
+        };
+        b.results.push((id, result));
+        let error = result.err().map(|e| e.to_string());
+        if result.is_err() {
+            let s = &mut self.uav(id).status;
+            s.excluded = true;
+            s.available = false;
+            self.event(
+                "uav_excluded",
+                json!({ "uav": id, "attempts": attempt, "error": error }),
+            );
+        }
+        self.actions.push_back(Action::Uploaded {
+            uav: id,
+            result,
+            progress,
+        });
+    }
+
+    /// Starts (or restarts) `id`'s upload in the running batch.
+    fn attempt(&mut self, now: Instant, id: u8) {
+        let Some(b) = self.batch.as_mut() else {
+            return;
+        };
+        let Some(items) = b.items.get(&id) else {
+            return;
+        };
+        let mut s = MissionSender::new(
+            (id, AGENT_COMPONENT),
+            MavMissionType::MAV_MISSION_TYPE_MISSION,
+            items,
+            now,
+        );
+        let out = s.start();
+        *b.attempts.entry(id).or_insert(0) += 1;
+        b.senders.insert(id, s);
+        self.sender_outputs(now, id, out, 0);
     }
 
     fn start_next_batch(&mut self, now: Instant) {
@@ -361,26 +449,21 @@ impl FleetController {
             batch: id,
             uavs: missions.len(),
         });
+        let uavs: Vec<u8> = missions.iter().map(|m| m.0).collect();
         self.batch = Some(Batch {
             id,
             senders: BTreeMap::new(),
+            items: missions.into_iter().collect(),
+            attempts: BTreeMap::new(),
+            retry_at: BTreeMap::new(),
+            refusal: BTreeMap::new(),
             results: Vec::new(),
         });
-        for (uav, items) in missions {
+        for uav in uavs {
             let u = self.uav(uav);
             u.status.on_station = false;
             u.battery.reset();
-            let mut s = MissionSender::new(
-                (uav, AGENT_COMPONENT),
-                MavMissionType::MAV_MISSION_TYPE_MISSION,
-                &items,
-                now,
-            );
-            let out = s.start();
-            if let Some(b) = self.batch.as_mut() {
-                b.senders.insert(uav, s);
-            }
-            self.sender_outputs(uav, out, 0);
+            self.attempt(now, uav);
         }
     }
 
@@ -388,7 +471,7 @@ impl FleetController {
         let done = self
             .batch
             .as_ref()
-            .is_some_and(|b| b.results.len() == b.senders.len());
+            .is_some_and(|b| b.results.len() == b.items.len());
         if done {
             if let Some(b) = self.batch.take() {
                 self.actions.push_back(Action::UploadDone {
@@ -398,7 +481,7 @@ impl FleetController {
             }
             self.start_next_batch(now);
             // An empty batch finishes at once.
-            if self.batch.as_ref().is_some_and(|b| b.senders.is_empty()) {
+            if self.batch.as_ref().is_some_and(|b| b.items.is_empty()) {
                 self.finish_batch(now);
             }
         }
@@ -420,8 +503,10 @@ impl FleetController {
             .batch
             .iter()
             .flat_map(|b| b.senders.values().filter_map(MissionSender::poll_timeout));
+        let retries = self.batch.iter().flat_map(|b| b.retry_at.values().copied());
         lost.chain(rejoin)
             .chain(uploads)
+            .chain(retries)
             .chain(self.settle_at)
             .chain(self.next_tick)
             .min()
@@ -471,6 +556,7 @@ impl FleetController {
             if u.returning && u.up_since.is_some_and(|s| t >= s + self.cfg.rejoin_after) {
                 u.returning = false;
                 u.status.available = true;
+                u.status.excluded = false;
                 rejoined.push(u.status.id);
             }
         }
@@ -492,7 +578,33 @@ impl FleetController {
                 };
                 let out = s.handle_timeout(t);
                 let progress = s.progress;
-                self.sender_outputs(id, out, progress);
+                self.sender_outputs(t, id, out, progress);
+            }
+            let retry: Vec<u8> = self
+                .batch
+                .iter()
+                .flat_map(|b| {
+                    b.retry_at
+                        .iter()
+                        .filter(|(_, at)| **at <= t)
+                        .map(|(id, _)| *id)
+                })
+                .collect();
+            for id in retry {
+                // A UAV lost meanwhile is not tried again: liveness has it.
+                if !self.uavs.get(&id).is_some_and(|u| u.status.alive) {
+                    let attempt = self
+                        .batch
+                        .as_ref()
+                        .and_then(|b| b.attempts.get(&id).copied())
+                        .unwrap_or(1);
+                    self.conclude(id, Err(UploadError::Timeout), attempt, 0);
+                    continue;
+                }
+                if let Some(b) = self.batch.as_mut() {
+                    b.retry_at.remove(&id);
+                }
+                self.attempt(t, id);
             }
         }
         self.finish_batch(t);

@@ -212,9 +212,6 @@ impl Running {
 pub const ROUTE_GRACE: Duration = Duration::from_secs(5);
 static ROUTE_GENERATION: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
-/// Mission uploads a UAV may fail before it is excluded from the plan.
-pub const PUSH_ATTEMPTS: usize = 3;
-
 fn active_set(f: &Formation) -> BTreeSet<u8> {
     f.active_uavs()
         .filter_map(|u| u8::try_from(u.id).ok())
@@ -246,8 +243,9 @@ struct Plan {
     mission: Mission,
 }
 
-/// Pushes `only` (or every UAV) of `f`, retrying failures up to
-/// [`PUSH_ATTEMPTS`] times; returns the UAVs that never took theirs.
+/// Pushes `only` (or every UAV) of `f`; returns the UAVs that never took
+/// theirs (the control plane retried each and excluded it: see
+/// [`crate::fleet_controller`]).
 async fn push_formation(
     ctl: &Running,
     f: &Formation,
@@ -258,22 +256,18 @@ async fn push_formation(
     if let Some(only) = only {
         all.retain(|(id, _)| only.contains(&u32::from(*id)));
     }
-    let mut failed: Vec<u8> = Vec::new();
-    let mut accepted = 0;
-    let mut todo = all;
-    for attempt in 1..=PUSH_ATTEMPTS {
-        let results = ctl.push(todo.clone(), Some(active_set(f))).await?;
-        failed = results
-            .iter()
-            .filter(|r| r.1.is_err())
-            .map(|r| r.0)
-            .collect();
-        accepted += results.len() - failed.len();
-        if failed.is_empty() {
-            break;
-        }
-        warn!(?failed, attempt, "some UAVs did not take their mission");
-        todo.retain(|(id, _)| failed.contains(id));
+    let results = ctl.push(all, Some(active_set(f))).await?;
+    let failed: Vec<u8> = results
+        .iter()
+        .filter(|r| r.1.is_err())
+        .map(|r| r.0)
+        .collect();
+    let accepted = results.len() - failed.len();
+    if !failed.is_empty() {
+        warn!(
+            ?failed,
+            "some UAVs did not take their mission and are excluded"
+        );
     }
     emit(
         "plan_pushed",
@@ -312,7 +306,7 @@ fn survivors(ctl: &Running, m: &MissionServe, plan: &Plan, lost: &[u32]) -> Miss
 }
 
 /// Makes `new` the plan in force: routes, then the missions of `changed`.
-/// Returns the UAVs that refused theirs [`PUSH_ATTEMPTS`] times.
+/// Returns the UAVs that never took theirs (excluded by the control plane).
 async fn adopt(
     ctl: &Running,
     m: &MissionServe,
@@ -391,12 +385,6 @@ async fn repair_after(
             mission: survivors,
         };
         lost = adopt(ctl, m, plan, new, &r.changed, routes).await?;
-        for u in &lost {
-            emit(
-                "uav_excluded",
-                json!({ "uav": u, "attempts": PUSH_ATTEMPTS }),
-            );
-        }
     }
     Ok(())
 }
@@ -568,12 +556,6 @@ async fn operate(
     };
     let refused = adopt(ctl, m, plan, new, &changed, routes).await?;
     if !refused.is_empty() {
-        for u in &refused {
-            emit(
-                "uav_excluded",
-                json!({ "uav": u, "attempts": PUSH_ATTEMPTS }),
-            );
-        }
         if let Some(opts) = &m.repair {
             repair_after(ctl, m, plan, refused, opts, routes).await?;
         }
@@ -779,12 +761,6 @@ pub async fn run(
         };
         if !refused.is_empty() {
             let refused: Vec<u32> = refused.into_iter().map(u32::from).collect();
-            for u in &refused {
-                emit(
-                    "uav_excluded",
-                    json!({ "uav": u, "attempts": PUSH_ATTEMPTS }),
-                );
-            }
             if let Some(opts) = &m.repair {
                 repair_after(&ctl, &m, &mut plan, refused, opts, &routes).await?;
             }

@@ -403,12 +403,12 @@ fn deny(_: MavMissionType, _: &[MISSION_ITEM_INT_DATA]) -> Result<(), MavMission
 
 /// Runs the edge core and `agents` over `net` until both batches are done
 /// (or 60 virtual seconds pass); returns every batch's results and the
-/// missions the agents hold.
+/// simulation (its clock and every action the core took).
 fn upload_over(
     net: &mut Net,
     agents: &mut [(u8, MissionReceiver)],
     batches: Vec<Vec<u8>>,
-) -> (Vec<(u64, Vec<UploadResult>)>, Duration) {
+) -> (Vec<(u64, Vec<UploadResult>)>, Sim) {
     let mut s = Sim::new();
     let ids: Vec<u8> = agents.iter().map(|a| a.0).collect();
     for &u in &ids {
@@ -428,6 +428,7 @@ fn upload_over(
     let mut next_beat = S;
     while done.len() < want && s.t < Duration::from_secs(60) {
         while let Some(a) = s.core.poll_action() {
+            s.actions.push(a.clone());
             match a {
                 Action::Send { to: Some(u), msg } => net.send(s.t, false, u, msg),
                 Action::Send { to: None, msg } => {
@@ -500,7 +501,7 @@ fn upload_over(
             s.core.handle_timeout(now);
         }
     }
-    (done, s.t)
+    (done, s)
 }
 
 #[test]
@@ -509,7 +510,8 @@ fn two_upload_requests_back_to_back_complete_over_a_lossy_duplicating_network() 
     let mut agents: Vec<(u8, MissionReceiver)> = (1..=5)
         .map(|u| (u, MissionReceiver::new((u, AGENT_COMPONENT))))
         .collect();
-    let (done, t) = upload_over(&mut net, &mut agents, vec![vec![1, 2, 3, 4, 5], vec![2, 4]]);
+    let (done, s) = upload_over(&mut net, &mut agents, vec![vec![1, 2, 3, 4, 5], vec![2, 4]]);
+    let t = s.t;
     assert_eq!(done.len(), 2, "both batches finish (t = {t:?})");
     assert_eq!(done[0].0, 0, "in order");
     assert_eq!(done[1].0, 1);
@@ -548,7 +550,7 @@ fn a_uav_that_refuses_its_mission_is_reported_and_the_rest_succeed() {
         (2, MissionReceiver::with_check((2, AGENT_COMPONENT), deny)),
         (3, MissionReceiver::new((3, AGENT_COMPONENT))),
     ];
-    let (done, _) = upload_over(&mut net, &mut agents, vec![vec![1, 2, 3]]);
+    let (done, s) = upload_over(&mut net, &mut agents, vec![vec![1, 2, 3]]);
     let mut r = done[0].1.clone();
     r.sort_by_key(|x| x.0);
     assert_eq!(
@@ -568,6 +570,96 @@ fn a_uav_that_refuses_its_mission_is_reported_and_the_rest_succeed() {
             .mission(MavMissionType::MAV_MISSION_TYPE_MISSION)
             .is_empty()
     );
+    // Tried `push_attempts` times, `retry_after` apart, then excluded once.
+    let tries: Vec<&Value> = s
+        .events("mission_pushed")
+        .into_iter()
+        .filter(|e| e["uav"] == 2)
+        .collect();
+    assert_eq!(tries.len(), 3, "{tries:?}");
+    for (i, e) in tries.iter().enumerate() {
+        assert_eq!(e["attempt"], i + 1);
+        assert_eq!(e["ok"], false);
+        assert_eq!(e["retry"], i < 2);
+    }
+    let excluded = s.events("uav_excluded");
+    assert_eq!(excluded.len(), 1, "only UAV 2: {excluded:?}");
+    assert_eq!(excluded[0]["uav"], 2);
+    assert_eq!(excluded[0]["attempts"], 3);
+    assert!(s.t >= 2 * ControllerConfig::default().retry_after);
+    let two = s
+        .core
+        .statuses(s.now().mono)
+        .into_iter()
+        .find(|u| u.id == 2)
+        .unwrap();
+    assert!(two.excluded && !two.available && two.alive, "{two:?}");
+    let one = s
+        .core
+        .statuses(s.now().mono)
+        .into_iter()
+        .find(|u| u.id == 1)
+        .unwrap();
+    assert!(!one.excluded && one.available);
+}
+
+/// Denies the first two uploads it sees, then accepts (one test uses it).
+fn deny_twice(_: MavMissionType, _: &[MISSION_ITEM_INT_DATA]) -> Result<(), MavMissionResult> {
+    static SEEN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    if SEEN.fetch_add(1, std::sync::atomic::Ordering::SeqCst) < 2 {
+        Err(MavMissionResult::MAV_MISSION_NO_SPACE)
+    } else {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_uav_that_refuses_twice_takes_the_third_attempt_and_is_not_excluded() {
+    let mut net = Net::new(0.0, 0.0, ms(5));
+    let mut agents = vec![(
+        4,
+        MissionReceiver::with_check((4, AGENT_COMPONENT), deny_twice),
+    )];
+    let (done, s) = upload_over(&mut net, &mut agents, vec![vec![4]]);
+    assert_eq!(done[0].1, [(4, Ok(()))]);
+    let tries = s.events("mission_pushed");
+    assert_eq!(
+        tries.iter().map(|e| e["ok"].clone()).collect::<Vec<_>>(),
+        [false, false, true]
+    );
+    assert!(s.events("uav_excluded").is_empty());
+    assert!(
+        !agents[0]
+            .1
+            .mission(MavMissionType::MAV_MISSION_TYPE_MISSION)
+            .is_empty()
+    );
+    let four = s.core.statuses(s.now().mono).pop().unwrap();
+    assert!(!four.excluded && four.available);
+}
+
+#[test]
+fn an_excluded_uav_is_offered_again_only_after_it_is_lost_and_back_steady() {
+    let mut net = Net::new(0.0, 0.0, ms(5));
+    let mut agents = vec![(2, MissionReceiver::with_check((2, AGENT_COMPONENT), deny))];
+    let (_, mut s) = upload_over(&mut net, &mut agents, vec![vec![2]]);
+    let status = |s: &Sim| s.core.statuses(s.now().mono).pop().unwrap();
+    assert!(status(&s).excluded);
+    // Heartbeating on does not lift the exclusion.
+    let t = s.t;
+    s.beat_until(&[2], t + 10 * S);
+    assert!(status(&s).excluded && !status(&s).available);
+    // Silent past `lost_after`, then back: steady for `rejoin_after` first.
+    let t = s.t;
+    s.advance_to(t + 4 * S);
+    assert!(!status(&s).alive);
+    let t = s.t;
+    s.heartbeat(2);
+    s.beat_until(&[2], t + 4 * S);
+    assert!(status(&s).excluded, "not steady yet");
+    s.beat_until(&[2], t + 6 * S);
+    assert!(!status(&s).excluded && status(&s).available);
+    assert_eq!(s.events("uav_rejoined").len(), 1);
 }
 
 #[test]
@@ -575,7 +667,8 @@ fn a_silent_uav_times_out_without_holding_up_the_others_forever() {
     // UAV 9 is in the batch but has no receiver: every packet to it is lost.
     let mut net = Net::new(0.0, 0.0, ms(5));
     let mut agents = vec![(1, MissionReceiver::new((1, AGENT_COMPONENT)))];
-    let (done, t) = upload_over(&mut net, &mut agents, vec![vec![1, 9]]);
+    let (done, s) = upload_over(&mut net, &mut agents, vec![vec![1, 9]]);
+    let t = s.t;
     assert_eq!(done.len(), 1, "the batch ends (t = {t:?})");
     let nine = done[0].1.iter().find(|r| r.0 == 9).unwrap();
     assert_eq!(nine.1, Err(UploadError::Timeout));

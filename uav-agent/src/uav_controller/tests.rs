@@ -1,0 +1,335 @@
+//! The agent's controller in virtual time: a test clock, the edge's
+//! [`MissionSender`] and (for the autopilot path) a [`MissionReceiver`]
+//! standing in for PX4's mission manager. No sockets, no sleeps.
+
+use a2uav_common::fleet::NextHop;
+use a2uav_common::formation::PlanRole;
+use a2uav_common::mission_items::encode;
+use a2uav_common::mission_upload::UploadError;
+use mavlink::dialects::common::{MavMissionResult, TIMESYNC_DATA};
+
+use super::*;
+
+const EDGE: Peer = (254, 190);
+const ME: u8 = 3;
+
+struct Sim {
+    core: UavController,
+    t0: Instant,
+    t: Duration,
+    out: Vec<Action>,
+}
+
+impl Sim {
+    /// A core started at virtual time zero.
+    fn new(autopilot: bool) -> Self {
+        let mut s = Self {
+            core: UavController::new(UavSetup {
+                system_id: ME,
+                home: Home::default(),
+                autopilot,
+                speed: 5.0,
+                energy: EnergyModel::default(),
+            }),
+            t0: Instant::now(),
+            t: Duration::ZERO,
+            out: Vec::new(),
+        };
+        s.core.handle_timeout(s.now());
+        s.take();
+        s
+    }
+
+    fn now(&self) -> Now {
+        Now {
+            mono: self.t0 + self.t,
+            wall_ns: 1_000_000_000 + self.t.as_nanos() as i64,
+        }
+    }
+
+    /// Feeds `msg` from the edge; returns the actions it caused.
+    fn edge_sends(&mut self, msg: &MavMessage) -> Vec<Action> {
+        self.core
+            .handle(self.now(), Input::Edge { from: EDGE, msg });
+        self.take()
+    }
+
+    fn take(&mut self) -> Vec<Action> {
+        let mut v = Vec::new();
+        while let Some(a) = self.core.poll_action() {
+            v.push(a);
+        }
+        self.out.extend(v.iter().cloned());
+        v
+    }
+
+    /// Runs every timeout up to `until`; the actions they caused.
+    fn run_to(&mut self, until: Duration) -> Vec<Action> {
+        let mut v = Vec::new();
+        while let Some(d) = self.core.poll_timeout() {
+            let at = d.saturating_duration_since(self.t0);
+            if at > until {
+                break;
+            }
+            self.t = self.t.max(at);
+            self.core.handle_timeout(self.now());
+            v.extend(self.take());
+        }
+        self.t = until;
+        v
+    }
+
+    /// Uploads `items` the way the edge does; the upload's result.
+    fn upload(&mut self, items: &[MISSION_ITEM_INT_DATA]) -> Result<(), UploadError> {
+        let mut s = MissionSender::new(
+            (ME, COMPONENT),
+            MavMissionType::MAV_MISSION_TYPE_MISSION,
+            items,
+            self.t0 + self.t,
+        );
+        let mut to_agent: Vec<MavMessage> = Vec::new();
+        let mut result = None;
+        let mut feed = |out: Vec<SenderOutput>, q: &mut Vec<MavMessage>| {
+            for o in out {
+                match o {
+                    SenderOutput::Send { msg, .. } => q.push(msg),
+                    SenderOutput::Finished(r) => result = Some(r),
+                }
+            }
+        };
+        feed(s.start(), &mut to_agent);
+        for _ in 0..200 {
+            let Some(m) = to_agent.pop() else { break };
+            for a in self.edge_sends(&m) {
+                if let Action::ToEdge { msg, .. } = a {
+                    let now = self.t0 + self.t;
+                    feed(s.handle(now, (ME, COMPONENT), &msg), &mut to_agent);
+                }
+            }
+        }
+        result.expect("the upload ends")
+    }
+}
+
+fn assignment(x: f64, level: u8) -> Assignment {
+    Assignment {
+        position: Point::new(x, 0.0),
+        altitude_m: 10.0,
+        role: PlanRole::Watch,
+        target: Some(1),
+        level: a2uav_common::level::CompressionLevel::new(u32::from(level)).ok(),
+        next_hop: NextHop::Edge,
+        scenario_tag: None,
+    }
+}
+
+fn items(a: &Assignment) -> Vec<MISSION_ITEM_INT_DATA> {
+    encode(a, Home::default(), (ME, COMPONENT))
+}
+
+/// Equal up to the mission items' 1e-7° (about 1 cm) grid.
+fn near(a: Point, b: Point) -> bool {
+    (a.x - b.x).hypot(a.y - b.y) < 0.01
+}
+
+fn applied(v: &[Action]) -> Vec<Option<Applied>> {
+    v.iter()
+        .filter_map(|a| match a {
+            Action::Applied(x) => Some(x.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn count(v: &[Action], f: impl Fn(&MavMessage) -> bool) -> usize {
+    v.iter()
+        .filter(|a| matches!(a, Action::ToEdge { msg, .. } if f(msg)))
+        .count()
+}
+
+#[test]
+fn a_mission_is_applied_then_flown_and_on_station_at_distance_over_speed() {
+    let mut s = Sim::new(false);
+    s.run_to(Duration::ZERO);
+    let a = assignment(50.0, 40);
+    assert_eq!(s.upload(&items(&a)), Ok(()));
+    let got = applied(&s.out);
+    assert_eq!(got.len(), 1);
+    let first = got[0].as_ref().unwrap();
+    assert_eq!(first.assignment.level, a.level);
+    assert_eq!(first.assignment.target, Some(1));
+    assert!(!first.on_station);
+    // 50 m at 5 m/s: not there at 9.8 s, there by 10.2 s.
+    let early = s.run_to(Duration::from_millis(9800));
+    assert!(applied(&early).is_empty(), "still flying");
+    assert!(s.core.position().x > 45.0 && s.core.position().x < 50.0);
+    let late = s.run_to(Duration::from_millis(10_200));
+    assert_eq!(applied(&late).len(), 1);
+    assert!(applied(&late)[0].as_ref().unwrap().on_station);
+    assert_eq!(
+        count(
+            &late,
+            |m| matches!(m, MavMessage::MISSION_ITEM_REACHED(r) if r.seq == 0)
+        ),
+        1
+    );
+    assert!(near(s.core.position(), Point::new(50.0, 0.0)));
+}
+
+#[test]
+fn a_mission_that_is_not_an_assignment_is_refused_and_the_old_one_kept() {
+    let mut s = Sim::new(false);
+    s.run_to(Duration::ZERO);
+    let a = assignment(20.0, 40);
+    assert_eq!(s.upload(&items(&a)), Ok(()));
+    // A plain waypoint mission without our USER_1 items.
+    let bad = autopilot_items(&items(&assignment(90.0, 70)));
+    let before = s.out.len();
+    assert_eq!(
+        s.upload(&bad),
+        Err(UploadError::Rejected(MavMissionResult::MAV_MISSION_INVALID))
+    );
+    assert!(applied(&s.out[before..]).is_empty(), "nothing applied");
+    let kept = &s.core.applied().unwrap().assignment;
+    assert!(near(kept.position, a.position) && kept.level == a.level);
+    s.run_to(Duration::from_secs(10));
+    assert!(
+        near(s.core.position(), Point::new(20.0, 0.0)),
+        "flies the old one"
+    );
+}
+
+#[test]
+fn timesync_requests_are_answered_with_the_agent_wall_clock() {
+    let mut s = Sim::new(false);
+    s.t = Duration::from_millis(1500);
+    let out = s.edge_sends(&MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 77,
+        target_system: ME,
+        target_component: COMPONENT,
+    }));
+    assert_eq!(
+        out,
+        [Action::ToEdge {
+            to: Some(EDGE.0),
+            msg: MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: 2_500_000_000,
+                ts1: 77,
+                target_system: EDGE.0,
+                target_component: EDGE.1,
+            }),
+        }]
+    );
+    // An answer (tc1 != 0) is not a request: nothing to say.
+    let out = s.edge_sends(&MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 5,
+        ts1: 77,
+        target_system: ME,
+        target_component: COMPONENT,
+    }));
+    assert!(out.is_empty());
+}
+
+#[test]
+fn telemetry_runs_at_its_rates_and_a_stall_does_not_burst() {
+    let mut s = Sim::new(false);
+    s.run_to(Duration::from_millis(9_999));
+    let v = s.out.clone();
+    let hb = count(&v, |m| matches!(m, MavMessage::HEARTBEAT(_)));
+    let pos = count(&v, |m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_)));
+    let bat = count(&v, |m| matches!(m, MavMessage::BATTERY_STATUS(_)));
+    assert_eq!((hb, pos, bat), (10, 40, 10));
+    // A loop stalled for 5 s sends each message once when it wakes.
+    s.t = Duration::from_secs(15);
+    s.core.handle_timeout(s.now());
+    let v = s.take();
+    assert_eq!(count(&v, |m| matches!(m, MavMessage::HEARTBEAT(_))), 1);
+    assert_eq!(
+        count(&v, |m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_))),
+        1
+    );
+    // The hover model drains the battery in virtual time.
+    assert!(s.core.battery_percent() < 100.0);
+}
+
+#[test]
+fn with_an_autopilot_the_waypoint_is_forwarded_and_its_arrival_followed() {
+    let mut s = Sim::new(true);
+    s.run_to(Duration::ZERO);
+    let ap_peer: Peer = (1, 1);
+    let mut px4 = MissionReceiver::new(ap_peer);
+    let a = assignment(30.0, 60);
+    assert_eq!(s.upload(&items(&a)), Ok(()));
+    // Relay the forwarded upload between the core and the autopilot.
+    let mut pending: Vec<MavMessage> = s
+        .out
+        .iter()
+        .filter_map(|x| match x {
+            Action::ToAutopilot { to: 1, msg } => Some(msg.clone()),
+            _ => None,
+        })
+        .collect();
+    let mut stored = None;
+    for _ in 0..100 {
+        let Some(m) = pending.pop() else { break };
+        let now = s.t0 + s.t;
+        for o in px4.handle(now, (ME, COMPONENT), &m) {
+            match o {
+                Output::Send { msg, .. } => {
+                    s.core.handle(
+                        s.now(),
+                        Input::Autopilot {
+                            from: ap_peer,
+                            msg: &msg,
+                        },
+                    );
+                    pending.extend(s.take().into_iter().filter_map(|x| match x {
+                        Action::ToAutopilot { msg, .. } => Some(msg),
+                        _ => None,
+                    }));
+                }
+                Output::Completed { items, .. } => stored = Some(items),
+                _ => {}
+            }
+        }
+    }
+    let stored = stored.expect("the autopilot got the waypoint");
+    let want = autopilot_items(&items(&a));
+    assert_eq!(stored.len(), want.len());
+    for (g, w) in stored.iter().zip(&want) {
+        assert_eq!((g.command, g.x, g.y), (w.command, w.x, w.y));
+    }
+    // The kinematic model does not fly: position and arrival are the autopilot's.
+    s.run_to(Duration::from_secs(20));
+    assert!(s.core.applied().is_some_and(|a| !a.on_station));
+    let (lat, lon) = Home::default().to_global(Point::new(30.0, 0.0));
+    let at = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+        lat,
+        lon,
+        ..Default::default()
+    });
+    s.core.handle(
+        s.now(),
+        Input::Autopilot {
+            from: ap_peer,
+            msg: &at,
+        },
+    );
+    let reached = MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq: 0 });
+    s.core.handle(
+        s.now(),
+        Input::Autopilot {
+            from: ap_peer,
+            msg: &reached,
+        },
+    );
+    let v = s.take();
+    assert!(s.core.applied().unwrap().on_station);
+    assert_eq!(
+        count(&v, |m| m == &reached),
+        1,
+        "arrival forwarded to the edge"
+    );
+    assert!((s.core.position().x - 30.0).abs() < 0.1);
+}

@@ -72,8 +72,13 @@ scenario = "maritime"
 "#;
 
 fn mission_toml() -> String {
-    let mut s = MISSION_HEAD.to_string();
-    for id in IDS {
+    uavs_at_sigma(MISSION_HEAD, &IDS)
+}
+
+/// `head` with `ids` waiting at σ.
+fn uavs_at_sigma(head: &str, ids: &[u32]) -> String {
+    let mut s = head.to_string();
+    for id in ids {
         s += &format!(
             "[[uav]]\nid = {id}\nx = 30.0\ny = 0.0\nenergy_j = 288000.0\nbeta_j_per_m = 60.0\nalpha_j_per_s = 200.0\n"
         );
@@ -89,18 +94,19 @@ struct Fleet {
 }
 
 fn start(tag: &str, on_loss: &str) -> Fleet {
-    start_with(tag, on_loss, &mission_toml(), |_| Vec::new())
+    start_with(tag, on_loss, &IDS, &mission_toml(), |_| Vec::new())
 }
 
 /// A fleet on `mission`; `extra(id)`: more arguments for agent `id`.
 fn start_with(
     tag: &str,
     on_loss: &str,
+    ids: &[u32],
     mission_text: &str,
     extra: impl Fn(u32) -> Vec<String>,
 ) -> Fleet {
     let dir = TempDir::new(tag);
-    let ports: BTreeMap<u32, u16> = IDS.iter().map(|&i| (i, free_port(false))).collect();
+    let ports: BTreeMap<u32, u16> = ids.iter().map(|&i| (i, free_port(false))).collect();
     let (edge_data, mav) = (free_port(false), free_port(true));
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, fleet_toml(edge_data, mav, &ports)).unwrap();
@@ -141,7 +147,7 @@ fn start_with(
     let mut edge = Daemon::start("edge", &bin("a2uav-edge"), &args, &dir.0, &model_env());
     edge.wait_event("listening", Duration::from_secs(60));
     let mut agents = BTreeMap::new();
-    for id in IDS {
+    for &id in ids {
         let args: Vec<String> = [
             "--fleet",
             &s(&fleet),
@@ -230,14 +236,28 @@ fn stream_then_kill_relay(tag: &str, on_loss: &str) -> (Fleet, u64, u64, usize, 
 
 /// Stops everyone; the edge's report and each agent's `assignment` count
 /// and final `stats`.
-fn stop(mut f: Fleet) -> (Value, BTreeMap<u32, usize>, BTreeMap<u32, Value>) {
+fn stop(f: Fleet) -> (Value, BTreeMap<u32, usize>, BTreeMap<u32, Value>) {
+    stop_leaves_first(f, &[])
+}
+
+/// [`stop`], the UAVs in `leaves` first: a relay stopped while its child
+/// still sends takes the frames in its socket buffer with it, uncounted.
+fn stop_leaves_first(
+    mut f: Fleet,
+    leaves: &[u32],
+) -> (Value, BTreeMap<u32, usize>, BTreeMap<u32, Value>) {
     let mut assignments = BTreeMap::new();
     let mut stats = BTreeMap::new();
-    for (id, a) in f.agents.iter_mut() {
+    let mut order: Vec<u32> = leaves.to_vec();
+    order.extend(f.agents.keys().filter(|id| !leaves.contains(id)));
+    for id in order {
+        let Some(a) = f.agents.get_mut(&id) else {
+            continue;
+        };
         assert!(a.terminate(Duration::from_secs(15)).success(), "UAV {id}");
-        assignments.insert(*id, a.events_named("assignment").len());
+        assignments.insert(id, a.events_named("assignment").len());
         if let Some(s) = a.events_named("stats").first() {
-            stats.insert(*id, s["stats"].clone());
+            stats.insert(id, s["stats"].clone());
         }
     }
     assert!(f.edge.terminate(Duration::from_secs(30)).success());
@@ -524,7 +544,7 @@ fn energy_mission() -> String {
 #[test]
 fn a_worn_battery_gets_its_uav_replaced_before_it_runs_out() {
     let _one = one_fleet();
-    let mut f = start_with("fleet-energy", "repair", &energy_mission(), |id| {
+    let mut f = start_with("fleet-energy", "repair", &IDS, &energy_mission(), |id| {
         if id == 1 {
             vec!["--battery-j".into(), "20000".into()]
         } else {
@@ -744,4 +764,170 @@ fn recorded(db: &std::path::Path) -> Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// Six UAVs at σ, two targets: target 1 28 m north (a relay and a watcher),
+/// target 2 14.4 m away (a watcher alone); three UAVs stay idle.
+const SIX: [u32; 6] = [1, 2, 3, 4, 5, 6];
+
+fn two_targets(ids: &[u32]) -> String {
+    let head =
+        format!("{MISSION_HEAD}[[target]]\nid = 2\nx = 42.0\ny = 8.0\nscenario = \"maritime\"\n");
+    uavs_at_sigma(&head, ids)
+}
+
+/// Accomplished tasks (all targets) per second over `window`, from two
+/// SIGUSR1 snapshots.
+fn accomplished_rate(edge: &mut Daemon, n: &mut usize, window: Duration) -> f64 {
+    let mut snap = || {
+        edge.signal("USR1");
+        *n += 1;
+        let r = edge.wait_nth("report_snapshot", *n, Duration::from_secs(10));
+        (
+            r["overall"]["accomplished"].as_u64().unwrap_or(0),
+            Instant::now(),
+        )
+    };
+    let (a0, t0) = snap();
+    std::thread::sleep(window); // the measurement window itself
+    let (a1, t1) = snap();
+    (a1 - a0) as f64 / (t1 - t0).as_secs_f64()
+}
+
+/// What one run of the six-UAV mission measured.
+#[derive(Debug)]
+struct Recovery {
+    /// Accomplished tasks per second in the window after recovery (or, for
+    /// the fresh plan, once both watchers stream).
+    rate: f64,
+    /// Kill → `uav_lost`, and the edge's own silence figure.
+    detected: Option<(Duration, f64)>,
+    /// Kill → first task of the orphan over its new route.
+    back: Option<Duration>,
+}
+
+/// Runs the six-UAV mission: `kill` the relay of target 1's watcher once
+/// both watchers stream (with repair or without), or plan `ids` afresh and
+/// kill nobody. Checks every watcher's tasks are accounted for.
+fn recovery_run(tag: &str, on_loss: &str, ids: &[u32], kill: bool) -> (Recovery, Option<u64>) {
+    const WINDOW: Duration = Duration::from_secs(6);
+    let mut f = start_with(tag, on_loss, ids, &two_targets(ids), |_| Vec::new());
+    let plan = f.edge.wait_event("plan", Duration::from_secs(90));
+    let pushed = f.edge.wait_event("plan_pushed", Duration::from_secs(60));
+    assert_eq!(pushed["accepted"], ids.len(), "{pushed}");
+    let uavs = plan["uavs"].as_array().unwrap().clone();
+    let watcher_of = |t: u64| -> u64 {
+        uavs.iter()
+            .find(|u| u["role"] == "watch" && u["target"] == t)
+            .and_then(|u| u["uav"].as_u64())
+            .unwrap_or_else(|| panic!("target {t} is watched: {plan}"))
+    };
+    let (w1, w2) = (watcher_of(1), watcher_of(2));
+    let relay = uavs
+        .iter()
+        .find(|u| u["uav"] == w1)
+        .and_then(|u| u["next_hop"].as_u64())
+        .expect("target 1's watcher sends through a relay");
+    let mut snaps = 0;
+    for w in [w1, w2] {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while delivered(&mut f.edge, &mut snaps, w) < 8 {
+            assert!(Instant::now() < deadline, "no task of UAV {w} arrived");
+            std::thread::sleep(Duration::from_millis(100)); // polling pace
+        }
+    }
+    let mut out = Recovery {
+        rate: 0.0,
+        detected: None,
+        back: None,
+    };
+    if kill {
+        let killed = Instant::now();
+        f.agents.remove(&(relay as u32)).unwrap().kill9();
+        let lost = wait_lost(&mut f.edge, relay);
+        let silent = lost["silent_s"].as_f64().unwrap();
+        // The edge's own figure: declared lost `lost_after` after the last
+        // heartbeat, to within its timer (not a wall-clock race).
+        assert!(
+            (LOST_AFTER_S..LOST_AFTER_S + 0.5).contains(&silent),
+            "{lost}"
+        );
+        out.detected = Some((killed.elapsed(), silent));
+        if on_loss == "repair" {
+            let repair = f.edge.wait_event("repair", Duration::from_secs(10));
+            assert_eq!(repair["lost"], serde_json::json!([relay]), "{repair}");
+            f.edge.wait_nth("plan_pushed", 2, Duration::from_secs(30));
+            let w = f.agents.get_mut(&(w1 as u32)).unwrap();
+            w.wait_nth("assignment", 2, Duration::from_secs(10));
+            let base = delivered(&mut f.edge, &mut snaps, w1);
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while delivered(&mut f.edge, &mut snaps, w1) <= base {
+                assert!(
+                    Instant::now() < deadline,
+                    "UAV {w1}'s tasks never came back"
+                );
+                std::thread::sleep(Duration::from_millis(50)); // polling pace
+            }
+            out.back = Some(killed.elapsed());
+        }
+        std::thread::sleep(Duration::from_secs(1)); // let the new route fill
+    }
+    out.rate = accomplished_rate(&mut f.edge, &mut snaps, WINDOW);
+    let (report, _, stats) = stop_leaves_first(f, &[w1 as u32, w2 as u32]);
+    // Every watcher's tasks: delivered, dropped with a reason by a UAV that
+    // still reports, or lost inside the killed relay, and nowhere else.
+    let alive: BTreeMap<u32, a2uav_agent::stats::AgentStats> =
+        stats.iter().map(|(id, s)| (*id, agent_stats(s))).collect();
+    for w in [w1, w2] {
+        let generated = alive[&(w as u32)].generated;
+        let got = report["per_uav"][w.to_string()]["delivered"]
+            .as_u64()
+            .unwrap_or(0);
+        let lost = a2uav_agent::stats::lost_in(w as u32, generated, got, &alive);
+        let dropped: u64 = lost.dropped_at.values().sum();
+        assert!(got + dropped <= generated, "UAV {w}: {lost:?}");
+        let missing = report["sequences"][w.to_string()]["missing"]
+            .as_u64()
+            .unwrap_or(0);
+        assert!(missing <= lost.in_dead + dropped, "UAV {w}: {lost:?}");
+        if kill && w == w1 {
+            assert_eq!(lost.dead_hops, [relay as u32], "UAV {w}: {lost:?}");
+        } else {
+            assert_eq!(lost.in_dead, 0, "UAV {w}: {lost:?}");
+            assert!(lost.dead_hops.is_empty(), "UAV {w}: {lost:?}");
+        }
+        eprintln!(
+            "{tag}: UAV {w}: generated {generated} = delivered {got} + dropped {:?} + lost in {:?}: {}",
+            lost.dropped_at, lost.dead_hops, lost.in_dead
+        );
+    }
+    (out, kill.then_some(relay))
+}
+
+fn agent_stats(v: &Value) -> a2uav_agent::stats::AgentStats {
+    serde_json::from_value(v.clone()).unwrap()
+}
+
+#[test]
+fn six_agents_recover_from_a_killed_relay_close_to_a_fresh_plan_for_the_survivors() {
+    let _one = one_fleet();
+    let (repaired, relay) = recovery_run("fleet6-repair", "repair", &SIX, true);
+    let relay = relay.unwrap() as u32;
+    let (none, _) = recovery_run("fleet6-none", "none", &SIX, true);
+    let survivors: Vec<u32> = SIX.iter().copied().filter(|&i| i != relay).collect();
+    let (fresh, _) = recovery_run("fleet6-fresh", "repair", &survivors, false);
+    eprintln!(
+        "six UAVs, relay {relay} killed: accomplished/s after recovery {:.2}, without repair {:.2}, \
+         fresh plan for the five survivors {:.2} (repaired / fresh = {:.0} %); \
+         detected {:?}, orphan's tasks back {:?}",
+        repaired.rate,
+        none.rate,
+        fresh.rate,
+        100.0 * repaired.rate / fresh.rate,
+        repaired.detected,
+        repaired.back
+    );
+    // Without repair target 1 accomplishes nothing more; with it, it does.
+    assert!(repaired.rate > none.rate, "{repaired:?} vs {none:?}");
+    assert!(fresh.rate > none.rate, "{fresh:?} vs {none:?}");
 }

@@ -47,6 +47,7 @@ fn frame(id: u64, size: usize) -> QueuedTask {
             payload: vec![0xAB; size],
         }),
         created_us,
+        origin: 2,
     }
 }
 

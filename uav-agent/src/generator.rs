@@ -92,7 +92,7 @@ pub fn run(
             Ok(p) => p,
             Err(e) => {
                 warn!(error = %e, task_id, "encode failed");
-                stats.drop_task(DropReason::EncodeFailed);
+                stats.drop_task(DropReason::EncodeFailed, Some(cfg.uav_id));
                 continue;
             }
         };
@@ -109,8 +109,13 @@ pub fn run(
             payload,
         });
         // Blocks while the queue is full: backpressure from the link.
-        if tx.blocking_send(QueuedTask { frame, created_us }).is_err() {
-            stats.drop_task(DropReason::Shutdown);
+        let task = QueuedTask {
+            frame,
+            created_us,
+            origin: cfg.uav_id,
+        };
+        if tx.blocking_send(task).is_err() {
+            stats.drop_task(DropReason::Shutdown, Some(cfg.uav_id));
             break;
         }
         next += period;

@@ -75,9 +75,10 @@ pub async fn accept_quic(
                 let t = QueuedTask {
                     frame: f.frame,
                     created_us: f.created_us,
+                    origin: f.origin,
                 };
                 if tx.send(t).await.is_err() {
-                    stats.drop_task(crate::stats::DropReason::Shutdown);
+                    stats.drop_task(crate::stats::DropReason::Shutdown, Some(f.origin));
                 }
             }
         });
@@ -113,9 +114,14 @@ async fn read_child(
                 };
                 debug!(%peer, origin, task_id, "relaying");
                 stats.update(|s| s.relayed_in += 1);
-                if tx.send(QueuedTask { frame, created_us }).await.is_err() {
+                let t = QueuedTask {
+                    frame,
+                    created_us,
+                    origin,
+                };
+                if tx.send(t).await.is_err() {
                     // Uplink closed for shutdown; it counts what it could not send.
-                    stats.drop_task(crate::stats::DropReason::Shutdown);
+                    stats.drop_task(crate::stats::DropReason::Shutdown, Some(origin));
                     return;
                 }
             }

@@ -1,8 +1,11 @@
 //! What happened to every task this agent created or relayed.
 //!
 //! Every task ends in exactly one bucket: sent upstream, or dropped with a
-//! reason. The end-to-end test adds these up across the fleet and checks
-//! them against the edge's report, so a task can never silently vanish.
+//! reason; both are also counted per origin UAV (and sends per next hop).
+//! The end-to-end tests add these up across the fleet and check them
+//! against the edge's report, so a task can never silently vanish: one
+//! that never arrived was dropped by a UAV that says so, or died inside a
+//! UAV that no longer reports ([`lost_in`]).
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -11,7 +14,7 @@ use serde::Serialize;
 use tokio::sync::watch;
 
 /// Why a task was dropped at this UAV.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DropReason {
     /// Its deadline Δ had passed before it could be sent upstream.
@@ -28,7 +31,7 @@ pub enum DropReason {
     EncodeFailed,
 }
 
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct AgentStats {
     /// Tasks created by this UAV's own source.
     pub generated: u64,
@@ -41,6 +44,78 @@ pub struct AgentStats {
     /// Connections from children closed because they sent a bad frame.
     pub bad_child_connections: u64,
     pub reconnects: u64,
+    /// The same tasks by origin UAV: where each origin's tasks went from
+    /// here. With the edge's per-UAV counts this attributes a task that
+    /// never arrived to the UAV it died in (`a2uav_agent::stats::lost_in`).
+    #[serde(default)]
+    pub by_origin: BTreeMap<u32, OriginStats>,
+}
+
+/// One origin UAV's tasks at this agent.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct OriginStats {
+    /// Written to each next hop: `"edge"` or the UAV's id.
+    pub sent_to: BTreeMap<String, u64>,
+    /// Dropped here, for any [`DropReason`].
+    pub dropped: u64,
+}
+
+/// The key of a next hop in [`OriginStats::sent_to`].
+pub fn hop_key(hop: a2uav_common::fleet::NextHop) -> String {
+    match hop {
+        a2uav_common::fleet::NextHop::Edge => "edge".into(),
+        a2uav_common::fleet::NextHop::Uav(id) => id.to_string(),
+    }
+}
+
+/// Where one origin's tasks that never reached the edge died.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct LostTasks {
+    /// Dropped, with a reason, by a UAV that still reports: UAV → count.
+    pub dropped_at: BTreeMap<u32, u64>,
+    /// Neither delivered nor dropped by a survivor: handed to a UAV that no
+    /// longer reports (killed, crashed) and lost inside it.
+    pub in_dead: u64,
+    /// The UAVs that no longer report and were handed this origin's
+    /// tasks: where `in_dead` died (with several, their shares are not
+    /// known separately).
+    pub dead_hops: Vec<u32>,
+}
+
+/// Accounts for origin `origin`'s tasks: `generated` by it, `delivered` at
+/// the edge, and the final stats of every UAV that still reports
+/// (`alive`). What the survivors neither delivered nor dropped was written
+/// to a hop that is not among them: it died there.
+pub fn lost_in(
+    origin: u32,
+    generated: u64,
+    delivered: u64,
+    alive: &BTreeMap<u32, AgentStats>,
+) -> LostTasks {
+    let mut dropped_at = BTreeMap::new();
+    let mut dead_hops = Vec::new();
+    for (id, s) in alive {
+        let Some(o) = s.by_origin.get(&origin) else {
+            continue;
+        };
+        if o.dropped > 0 {
+            dropped_at.insert(*id, o.dropped);
+        }
+        for hop in o.sent_to.keys() {
+            if let Ok(h) = hop.parse::<u32>() {
+                if !alive.contains_key(&h) && !dead_hops.contains(&h) {
+                    dead_hops.push(h);
+                }
+            }
+        }
+    }
+    dead_hops.sort_unstable();
+    let dropped: u64 = dropped_at.values().sum();
+    LostTasks {
+        dropped_at,
+        in_dead: generated.saturating_sub(delivered + dropped),
+        dead_hops,
+    }
 }
 
 impl AgentStats {
@@ -76,11 +151,88 @@ impl StatsHandle {
         }
     }
 
-    pub fn drop_task(&self, reason: DropReason) {
-        self.update(|s| *s.dropped.entry(reason).or_default() += 1);
+    /// A task of `origin` (when known) dropped here.
+    pub fn drop_task(&self, reason: DropReason, origin: Option<u32>) {
+        self.update(|s| {
+            *s.dropped.entry(reason).or_default() += 1;
+            if let Some(o) = origin {
+                s.by_origin.entry(o).or_default().dropped += 1;
+            }
+        });
+    }
+
+    /// A task of `origin`, `bytes` long, written to next hop `hop`.
+    pub fn sent_task(&self, origin: u32, hop: a2uav_common::fleet::NextHop, bytes: usize) {
+        self.update(|s| {
+            s.sent += 1;
+            s.bytes_sent += bytes as u64;
+            *s.by_origin
+                .entry(origin)
+                .or_default()
+                .sent_to
+                .entry(hop_key(hop))
+                .or_default() += 1;
+        });
     }
 
     pub fn snapshot(&self) -> AgentStats {
         self.0.borrow().clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(sent_to: &[(&str, u64)], dropped: u64) -> AgentStats {
+        let mut s = AgentStats::default();
+        s.by_origin.insert(
+            3,
+            OriginStats {
+                sent_to: sent_to.iter().map(|(h, n)| (h.to_string(), *n)).collect(),
+                dropped,
+            },
+        );
+        s
+    }
+
+    #[test]
+    fn a_task_that_never_arrived_is_attributed_to_the_dead_hop_it_was_handed_to() {
+        // UAV 3 watched through relay 2 (killed), then through relay 5.
+        let alive = BTreeMap::from([
+            (3, at(&[("2", 50), ("5", 40)], 4)),
+            (5, at(&[("edge", 38)], 2)),
+        ]);
+        let l = lost_in(3, 100, 80, &alive);
+        assert_eq!(l.dropped_at, BTreeMap::from([(3, 4), (5, 2)]));
+        assert_eq!((l.in_dead, l.dead_hops.as_slice()), (14, &[2][..]));
+        // With relay 2 alive and reporting, nothing is dead: a gap would be
+        // the survivors' accounting error, and shows as `in_dead` alone.
+        let mut all = alive.clone();
+        all.insert(2, at(&[("edge", 36)], 0));
+        let l = lost_in(3, 100, 80, &all);
+        assert!(l.dead_hops.is_empty());
+        // An origin nobody relayed: only its own drops count.
+        assert_eq!(lost_in(9, 10, 10, &alive).in_dead, 0);
+    }
+
+    #[test]
+    fn drops_and_sends_are_counted_per_origin_and_hop() {
+        let h = StatsHandle::default();
+        h.sent_task(3, a2uav_common::fleet::NextHop::Uav(2), 100);
+        h.sent_task(3, a2uav_common::fleet::NextHop::Edge, 50);
+        h.sent_task(4, a2uav_common::fleet::NextHop::Edge, 10);
+        h.drop_task(DropReason::Expired, Some(3));
+        h.drop_task(DropReason::Shutdown, None);
+        let s = h.snapshot();
+        assert_eq!((s.sent, s.bytes_sent, s.dropped_total()), (3, 160, 2));
+        assert_eq!(
+            s.by_origin[&3].sent_to,
+            BTreeMap::from([("2".to_string(), 1), ("edge".to_string(), 1)])
+        );
+        assert_eq!((s.by_origin[&3].dropped, s.by_origin[&4].dropped), (1, 0));
+        // The final `stats` line reads back (the fleet tests do).
+        let back: AgentStats = serde_json::from_value(serde_json::to_value(&s).unwrap()).unwrap();
+        assert_eq!(back, s);
     }
 }

@@ -25,6 +25,8 @@ use a2uav_common::clock::now_us;
 pub struct QueuedTask {
     pub frame: Vec<u8>,
     pub created_us: u64,
+    /// The UAV that created it.
+    pub origin: u32,
 }
 
 /// Reconnect delays: 100 ms doubling to 5 s.
@@ -87,7 +89,10 @@ pub async fn run(
     stats: StatsHandle,
 ) {
     let mut conn: Option<TcpStream> = None;
-    let mut target = upstream.borrow_and_update().addr.clone();
+    let Upstream {
+        addr: mut target,
+        mut hop,
+    } = upstream.borrow_and_update().clone();
     let mut backoff = Backoff::new();
     // Far future until shutdown starts.
     let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
@@ -103,19 +108,20 @@ pub async fn run(
             () = sleep_until(hard_stop) => break 'tasks,
         };
         if upstream.has_changed().unwrap_or(false) {
-            let next = upstream.borrow_and_update().addr.clone();
-            if next != target {
-                info!(from = %target, to = %next, "next hop changed");
+            let next = upstream.borrow_and_update().clone();
+            if next.addr != target {
+                info!(from = %target, to = %next.addr, "next hop changed");
                 if let Some(mut s) = conn.take() {
                     let _ = timeout(Duration::from_millis(200), s.shutdown()).await;
                 }
                 backoff.reset();
-                target = next;
+                target = next.addr;
             }
+            hop = next.hop;
         }
         loop {
             if !on_time(task.created_us, now_us(), cfg.deadline_us) {
-                stats.drop_task(DropReason::Expired);
+                stats.drop_task(DropReason::Expired, Some(task.origin));
                 continue 'tasks;
             }
             if conn.is_none() {
@@ -130,7 +136,7 @@ pub async fn run(
                         let d = backoff.next_delay();
                         debug!(upstream = %target, error = %e, retry_in = ?d, "next hop unreachable");
                         if Instant::now() + d >= hard_stop {
-                            stats.drop_task(DropReason::Shutdown);
+                            stats.drop_task(DropReason::Shutdown, Some(task.origin));
                             break 'tasks;
                         }
                         tokio::time::sleep(d).await;
@@ -151,10 +157,7 @@ pub async fn run(
             };
             match wrote {
                 Some(Ok(())) => {
-                    stats.update(|s| {
-                        s.sent += 1;
-                        s.bytes_sent += task.frame.len() as u64;
-                    });
+                    stats.sent_task(task.origin, hop, task.frame.len());
                     continue 'tasks;
                 }
                 Some(Err(e)) => {
@@ -163,15 +166,15 @@ pub async fn run(
                     conn = None;
                 }
                 None => {
-                    stats.drop_task(DropReason::Shutdown);
+                    stats.drop_task(DropReason::Shutdown, Some(task.origin));
                     break 'tasks;
                 }
             }
         }
     }
     rx.close();
-    while rx.try_recv().is_ok() {
-        stats.drop_task(DropReason::Shutdown);
+    while let Ok(t) = rx.try_recv() {
+        stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
     if let Some(mut s) = conn {
         let _ = timeout(Duration::from_millis(500), s.shutdown()).await;

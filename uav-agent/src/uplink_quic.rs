@@ -133,22 +133,22 @@ pub async fn run(
     let (retry_tx, mut retry_rx) = mpsc::unbounded_channel::<QueuedTask>();
     let (kill_tx, kill_rx) = watch::channel(false);
     let slots = Arc::new(Semaphore::new(IN_FLIGHT));
-    let mut streams: JoinSet<Outcome> = JoinSet::new();
+    // Each stream's origin UAV and next hop, with its outcome.
+    let mut streams: JoinSet<(u32, NextHop, Outcome)> = JoinSet::new();
     let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
     let mut stopping = false;
     let mut queue_open = true;
 
-    let account = |r: Result<Outcome, tokio::task::JoinError>| match r {
-        Ok(Outcome::Delivered(n)) => stats.update(|s| {
-            s.sent += 1;
-            s.bytes_sent += n as u64;
-        }),
-        Ok(Outcome::Expired) => stats.drop_task(DropReason::ExpiredInFlight),
-        Ok(Outcome::Refused) => stats.drop_task(DropReason::Refused),
-        Ok(Outcome::Retry(t)) => {
+    let account = |r: Result<(u32, NextHop, Outcome), tokio::task::JoinError>| match r {
+        Ok((o, hop, Outcome::Delivered(n))) => stats.sent_task(o, hop, n),
+        Ok((o, _, Outcome::Expired)) => stats.drop_task(DropReason::ExpiredInFlight, Some(o)),
+        Ok((o, _, Outcome::Refused)) => stats.drop_task(DropReason::Refused, Some(o)),
+        Ok((_, _, Outcome::Retry(t))) => {
             let _ = retry_tx.send(t);
         }
-        Ok(Outcome::Shutdown) | Err(_) => stats.drop_task(DropReason::Shutdown),
+        Ok((o, _, Outcome::Shutdown)) => stats.drop_task(DropReason::Shutdown, Some(o)),
+        // A stream task that panicked: its origin went with it.
+        Err(_) => stats.drop_task(DropReason::Shutdown, None),
     };
     loop {
         while let Some(r) = streams.try_join_next() {
@@ -187,7 +187,7 @@ pub async fn run(
             }
         }
         if !on_time(task.created_us, now_us(), cfg.deadline_us) {
-            stats.drop_task(DropReason::Expired);
+            stats.drop_task(DropReason::Expired, Some(task.origin));
             continue;
         }
         if conn.as_ref().is_some_and(|c| c.close_reason().is_some()) {
@@ -220,7 +220,7 @@ pub async fn run(
                     let d = backoff.next_delay();
                     debug!(upstream = %target.addr, retry_in = ?d, "next hop unreachable over QUIC");
                     if Instant::now() + d >= hard_stop {
-                        stats.drop_task(DropReason::Shutdown);
+                        stats.drop_task(DropReason::Shutdown, Some(task.origin));
                         break;
                     }
                     let _ = retry_tx.send(task);
@@ -234,10 +234,11 @@ pub async fn run(
             break;
         };
         let (deadline_us, kill) = (cfg.deadline_us, kill_rx.clone());
+        let (origin, hop) = (task.origin, target.hop);
         streams.spawn(async move {
             let r = send_one(c, task, deadline_us, base_us, kill).await;
             drop(permit);
-            r
+            (origin, hop, r)
         });
     }
     // Out of time: reset whatever is still in flight, count what is left
@@ -246,12 +247,12 @@ pub async fn run(
     while let Some(r) = streams.join_next().await {
         account(r);
     }
-    while retry_rx.try_recv().is_ok() {
-        stats.drop_task(DropReason::Shutdown);
+    while let Ok(t) = retry_rx.try_recv() {
+        stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
     rx.close();
-    while rx.try_recv().is_ok() {
-        stats.drop_task(DropReason::Shutdown);
+    while let Ok(t) = rx.try_recv() {
+        stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
     if let Some(c) = conn {
         c.close(0u32.into(), b"bye");

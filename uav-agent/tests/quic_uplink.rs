@@ -35,6 +35,7 @@ fn task(seq: u64) -> QueuedTask {
             payload: vec![7; 20_000],
         }),
         created_us,
+        origin: 2,
     }
 }
 

@@ -284,7 +284,43 @@ fn a_fleet_takes_its_missions_flies_them_and_a_lost_uav_asks_for_one_repair() {
         w.events("uav_lost").is_empty(),
         "no false loss at 10 % drop"
     );
-    // UAV 2 dies at 30 s: one repair, after lost_after and before lost_after + 1 s.
+    // A restarted edge reads every mission back over the same lossy link.
+    let (_, en) = w.now();
+    w.edge.handle(
+        en,
+        Input::Download {
+            batch: 7,
+            uavs: vec![1, 2, 3, 4],
+        },
+    );
+    let downloaded = |w: &World| {
+        w.edge_actions
+            .iter()
+            .any(|a| matches!(a, Action::Downloaded { batch: 7, .. }))
+    };
+    let until = w.t + 20 * S;
+    while !downloaded(&w) && w.t < until {
+        let next = w.t + Duration::from_millis(100);
+        w.run_to(next);
+    }
+    let read: Vec<_> = w
+        .edge_actions
+        .iter()
+        .find_map(|a| match a {
+            Action::Downloaded { batch: 7, results } => Some(results.clone()),
+            _ => None,
+        })
+        .expect("the download batch ends");
+    assert_eq!(read.len(), 4);
+    for (u, r) in read {
+        let items = r.unwrap_or_else(|e| panic!("UAV {u}: {e}"));
+        let a = a2uav_common::mission_items::decode(&items, Home::default()).unwrap();
+        assert_eq!(a.target, Some(u32::from(u)));
+        assert_eq!(a.level.map(|l| l.get()), Some(50));
+        assert!((a.position.x - f64::from(u) * 10.0).abs() < 0.01);
+    }
+    assert!(w.events("uav_lost").is_empty(), "no false loss");
+    // UAV 2 dies: one repair, after lost_after and before lost_after + 1 s.
     w.kill(2);
     let died = w.t;
     let mut repaired_at = None;

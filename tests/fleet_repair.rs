@@ -641,12 +641,8 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
         .find(|u| u["role"] == "watch")
         .and_then(|u| u["uav"].as_u64())
         .unwrap();
-    let mut first = BTreeMap::new();
-    for (id, a) in f.agents.iter_mut() {
-        first.insert(
-            *id,
-            a.wait_event("assignment", Duration::from_secs(30))["position"].clone(),
-        );
+    for a in f.agents.values_mut() {
+        a.wait_event("assignment", Duration::from_secs(30));
     }
     f.agents
         .get_mut(&(watcher as u32))
@@ -707,21 +703,32 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
             .contains(&Value::from(watcher)),
         "{resumed}"
     );
-    let pushed = edge.wait_event("plan_pushed", Duration::from_secs(60));
-    assert_eq!(pushed["accepted"], 4, "{pushed}");
-    // Every UAV got back the place it already held: nobody moves.
-    for (id, a) in f.agents.iter_mut() {
-        let again = a.wait_nth("assignment", 2, Duration::from_secs(30));
-        let (p, q) = (&first[id], &again["position"]);
-        let d = (p[0].as_f64().unwrap() - q[0].as_f64().unwrap())
-            .hypot(p[1].as_f64().unwrap() - q[1].as_f64().unwrap());
-        assert!(d < 0.5, "UAV {id} moved {d} m: {p} → {q}");
-        assert_eq!(
-            again["from"][0].as_f64().unwrap().round(),
-            q[0].as_f64().unwrap().round(),
-            "UAV {id} was already there: {again}"
-        );
-    }
+    // The new edge read every UAV's mission and adopted the formation in
+    // force: the same roles, targets, levels and next hops, nothing pushed.
+    assert_eq!(resumed["adopted"], true, "{resumed}");
+    let adopted = edge.wait_event("plan", Duration::from_secs(5));
+    assert_eq!(adopted["reason"], "resumed", "{adopted}");
+    assert_eq!(adopted["planner"], "adopted", "{adopted}");
+    let key = |p: &Value| -> Vec<String> {
+        let mut v: Vec<String> = p["uavs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|u| {
+                format!(
+                    "{} {} {} {} {}",
+                    u["uav"], u["role"], u["target"], u["level"], u["next_hop"]
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(key(&adopted), key(&plan), "{adopted} vs {plan}");
+    assert_eq!(
+        adopted["expected_accomplished_per_s"], plan["expected_accomplished_per_s"],
+        "the same predictions"
+    );
     // Streaming resumes at the new edge.
     let mut snaps = 0;
     let deadline = Instant::now() + Duration::from_secs(20);
@@ -733,8 +740,15 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
         std::thread::sleep(Duration::from_millis(100)); // polling pace
     }
     f.edge = edge;
-    for a in f.agents.values_mut() {
+    assert!(
+        f.edge.events_named("plan_pushed").is_empty(),
+        "nothing pushed"
+    );
+    for (id, a) in f.agents.iter_mut() {
         assert!(a.terminate(Duration::from_secs(15)).success());
+        // Nobody was sent anything, so nobody moved.
+        let n = a.events_named("assignment").len();
+        assert_eq!(n, 1, "UAV {id} applied {n} assignments");
     }
     assert!(f.edge.terminate(Duration::from_secs(30)).success());
     // One report over both edges: the record's equals the last edge's.

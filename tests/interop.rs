@@ -83,6 +83,13 @@ fn pymavlink_ground_station_uploads_a_mission_the_agent_applies() {
         8,
         "MAV_MISSION_INVALID_PARAM3"
     );
+    // Read back as a ground station does on connect: the accepted mission
+    // (the refused one changed nothing).
+    let d = step(&steps, "download");
+    assert_eq!(d["count"], 3, "{d}");
+    assert_eq!(d["commands"], serde_json::json!([16, 178, 31010]), "{d}");
+    assert_eq!(d["level"], 35.0, "{d}");
+    assert_eq!(d["x"], d["want_x"], "{d}");
     assert_eq!(step(&steps, "timesync")["answered"], true);
     let t = step(&steps, "telemetry");
     assert_eq!(t["position"], true);

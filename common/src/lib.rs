@@ -47,6 +47,7 @@ pub mod level;
 #[cfg(feature = "tokio")]
 pub mod mavlink_link;
 pub mod mission;
+pub mod mission_download;
 pub mod mission_items;
 pub mod mission_protocol;
 pub mod mission_upload;

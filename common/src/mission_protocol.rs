@@ -17,6 +17,16 @@
 //! item from the same uploader) is answered with the same ACK again; count 0 and
 //! `MISSION_CLEAR_ALL` clear; on any error the previous mission is kept.
 //! Each mission type (mission, fence, rally) has its own store.
+//!
+//! It also serves **downloads** of what it stores (a ground station such
+//! as QGroundControl reads the vehicle's mission on connect; a restarted
+//! edge reads each UAV's assignment, [`crate::mission_download`]):
+//! `MISSION_REQUEST_LIST` is answered with `MISSION_COUNT`, each
+//! `MISSION_REQUEST_INT` (or legacy `MISSION_REQUEST`) with that
+//! `MISSION_ITEM_INT`, a sequence number past the end with
+//! `MAV_MISSION_INVALID_SEQUENCE`. Serving is stateless: any number of
+//! readers, in any order, and the downloader's final `MISSION_ACK` needs no
+//! answer.
 
 // Legacy MISSION_ITEM is deprecated in MAVLink but uploaders still send it.
 #![allow(deprecated)]
@@ -25,8 +35,8 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
-    MISSION_ACK_DATA, MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_INT_DATA, MavFrame,
-    MavMessage, MavMissionResult, MavMissionType,
+    MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA,
+    MISSION_REQUEST_INT_DATA, MavFrame, MavMessage, MavMissionResult, MavMissionType,
 };
 
 /// Re-request an item after this long without progress.
@@ -192,6 +202,23 @@ impl MissionReceiver {
         }
     }
 
+    /// A download's answer for item `seq` of `t`'s store.
+    fn serve_item(&self, to: Peer, t: MavMissionType, seq: u16) -> Vec<Output> {
+        match self.mission(t).get(usize::from(seq)) {
+            Some(i) => vec![Output::Send {
+                peer: to,
+                msg: MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                    target_system: to.0,
+                    target_component: to.1,
+                    seq,
+                    mission_type: t,
+                    ..i.clone()
+                }),
+            }],
+            None => vec![self.ack(to, t, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)],
+        }
+    }
+
     fn fail(&mut self, peer: Peer, t: MavMissionType, r: MavMissionResult) -> Vec<Output> {
         self.upload = None;
         vec![self.ack(peer, t, r), Output::Failed { peer, reason: r }]
@@ -243,6 +270,28 @@ impl MissionReceiver {
             }
             MavMessage::MISSION_ITEM(i) if addressed(i.target_system, i.target_component) => {
                 self.item(now, from, item_int_from_legacy(i))
+            }
+            MavMessage::MISSION_REQUEST_LIST(r)
+                if addressed(r.target_system, r.target_component) =>
+            {
+                vec![Output::Send {
+                    peer: from,
+                    msg: MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                        count: self.mission(r.mission_type).len() as u16,
+                        target_system: from.0,
+                        target_component: from.1,
+                        mission_type: r.mission_type,
+                        opaque_id: 0,
+                    }),
+                }]
+            }
+            MavMessage::MISSION_REQUEST_INT(r)
+                if addressed(r.target_system, r.target_component) =>
+            {
+                self.serve_item(from, r.mission_type, r.seq)
+            }
+            MavMessage::MISSION_REQUEST(r) if addressed(r.target_system, r.target_component) => {
+                self.serve_item(from, r.mission_type, r.seq)
             }
             MavMessage::MISSION_CLEAR_ALL(c) if addressed(c.target_system, c.target_component) => {
                 self.stores.remove(&type_key(c.mission_type));

@@ -22,6 +22,7 @@ use mavlink::dialects::common::MISSION_ITEM_INT_DATA;
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{debug, info, warn};
 
+pub use crate::fleet_controller::Downloaded;
 pub use crate::fleet_controller::{
     AGENT_COMPONENT, ControllerConfig, EDGE, UavStatus, relative_to,
 };
@@ -43,6 +44,20 @@ pub struct Push {
     pub done: oneshot::Sender<Vec<UploadResult>>,
 }
 
+/// A request to read several UAVs' current missions.
+#[derive(Debug)]
+pub struct Fetch {
+    pub uavs: Vec<u8>,
+    pub done: oneshot::Sender<Vec<Downloaded>>,
+}
+
+/// What the rest of the edge asks of the control plane.
+#[derive(Debug)]
+pub enum Request {
+    Push(Push),
+    Fetch(Fetch),
+}
+
 /// What the control plane tells the planner.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ControlEvent {
@@ -59,6 +74,13 @@ fn now() -> Now {
     }
 }
 
+/// Requests waiting for their answer, by batch.
+#[derive(Debug, Default)]
+struct Waiting {
+    pushes: HashMap<u64, oneshot::Sender<Vec<UploadResult>>>,
+    fetches: HashMap<u64, oneshot::Sender<Vec<Downloaded>>>,
+}
+
 /// The control loop; runs until `stop` is raised.
 #[derive(Debug)]
 pub struct Control {
@@ -73,9 +95,9 @@ pub struct Control {
 
 impl Control {
     /// Runs the loop: receive, track, time-sync, upload.
-    pub async fn run(self, mut pushes: mpsc::Receiver<Push>, mut stop: watch::Receiver<bool>) {
+    pub async fn run(self, mut requests: mpsc::Receiver<Request>, mut stop: watch::Receiver<bool>) {
         let mut core = FleetController::new(self.config, self.home, self.clocks.clone());
-        let mut done: HashMap<u64, oneshot::Sender<Vec<UploadResult>>> = HashMap::new();
+        let mut done = Waiting::default();
         let mut next_batch = 0u64;
         let mut bar: Option<indicatif::ProgressBar> = None;
         core.handle_timeout(now());
@@ -93,14 +115,22 @@ impl Control {
                         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
                     }
                 },
-                p = pushes.recv() => {
-                    let Some(p) = p else { continue };
+                r = requests.recv() => {
+                    let Some(r) = r else { continue };
                     next_batch += 1;
-                    done.insert(next_batch, p.done);
-                    if let Some(active) = p.plan {
-                        core.handle(now(), Input::Plan { active });
+                    match r {
+                        Request::Push(p) => {
+                            done.pushes.insert(next_batch, p.done);
+                            if let Some(active) = p.plan {
+                                core.handle(now(), Input::Plan { active });
+                            }
+                            core.handle(now(), Input::Upload { batch: next_batch, missions: p.missions });
+                        }
+                        Request::Fetch(f) => {
+                            done.fetches.insert(next_batch, f.done);
+                            core.handle(now(), Input::Download { batch: next_batch, uavs: f.uavs });
+                        }
                     }
-                    core.handle(now(), Input::Upload { batch: next_batch, missions: p.missions });
                 }
                 () = tokio::time::sleep_until(deadline) => core.handle_timeout(now()),
                 _ = stop.changed() => break,
@@ -115,7 +145,7 @@ impl Control {
     async fn drain(
         &self,
         core: &mut FleetController,
-        done: &mut HashMap<u64, oneshot::Sender<Vec<UploadResult>>>,
+        done: &mut Waiting,
         bar: &mut Option<indicatif::ProgressBar>,
     ) {
         while let Some(a) = core.poll_action() {
@@ -160,7 +190,12 @@ impl Control {
                     if let Some(b) = bar.take() {
                         b.finish_and_clear();
                     }
-                    if let Some(tx) = done.remove(&batch) {
+                    if let Some(tx) = done.pushes.remove(&batch) {
+                        let _ = tx.send(results);
+                    }
+                }
+                Action::Downloaded { batch, results } => {
+                    if let Some(tx) = done.fetches.remove(&batch) {
                         let _ = tx.send(results);
                     }
                 }

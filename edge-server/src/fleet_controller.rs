@@ -40,11 +40,16 @@
 //!   and comes back steady (a restarted agent gets a fresh chance). The
 //!   error reported is the vehicle's refusal if it refused at any attempt,
 //!   else the timeout.
+//! - **Mission downloads**: a batch of [`MissionFetcher`]s reading each
+//!   UAV's current mission (a restarted edge learns the formation in force
+//!   from the fleet instead of moving it), answered with
+//!   [`Action::Downloaded`].
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
 
 use a2uav_common::geometry::Point;
+use a2uav_common::mission_download::{FetchOutput, MissionFetcher};
 use a2uav_common::mission_items::Home;
 use a2uav_common::mission_protocol::Peer;
 use a2uav_common::mission_upload::{MissionSender, SenderOutput, UploadError};
@@ -114,7 +119,13 @@ pub enum Input<'a> {
     /// The UAVs that hold an active place (relay or watcher) in the plan
     /// now in force; losing one of them asks for a repair.
     Plan { active: BTreeSet<u8> },
+    /// Read these UAVs' current missions; answered by
+    /// [`Action::Downloaded`] with the same `batch`.
+    Download { batch: u64, uavs: Vec<u8> },
 }
+
+/// One UAV's downloaded mission, or why not.
+pub type Downloaded = (u8, Result<Vec<MISSION_ITEM_INT_DATA>, UploadError>);
 
 /// What the caller must do.
 #[allow(clippy::large_enum_variant)]
@@ -141,6 +152,18 @@ pub enum Action {
     Repair { lost: Vec<u8> },
     /// A UAV is back and has stayed up for `rejoin_after`.
     Rejoined { uav: u8 },
+    /// A download batch is complete: every UAV's mission.
+    Downloaded {
+        batch: u64,
+        results: Vec<Downloaded>,
+    },
+}
+
+#[derive(Debug)]
+struct Fetches {
+    id: u64,
+    fetchers: BTreeMap<u8, MissionFetcher>,
+    results: Vec<Downloaded>,
 }
 
 /// What the edge knows about one UAV.
@@ -208,6 +231,8 @@ pub struct FleetController {
     settle_at: Option<Instant>,
     batch: Option<Batch>,
     queued: VecDeque<(u64, Missions)>,
+    fetches: Option<Fetches>,
+    queued_fetches: VecDeque<(u64, Vec<u8>)>,
     next_tick: Option<Instant>,
     actions: VecDeque<Action>,
     /// Time zero of the battery histories: the first input's time.
@@ -226,6 +251,8 @@ impl FleetController {
             settle_at: None,
             batch: None,
             queued: VecDeque::new(),
+            fetches: None,
+            queued_fetches: VecDeque::new(),
             next_tick: None,
             actions: VecDeque::new(),
             origin: None,
@@ -275,6 +302,10 @@ impl FleetController {
                 self.queued.push_back((batch, missions));
                 self.start_next_batch(now.mono);
             }
+            Input::Download { batch, uavs } => {
+                self.queued_fetches.push_back((batch, uavs));
+                self.start_fetches(now.mono);
+            }
             Input::Plan { active } => {
                 self.pending_lost.retain(|u| active.contains(u));
                 if self.pending_lost.is_empty() {
@@ -291,6 +322,10 @@ impl FleetController {
             return;
         }
         let id = from.0;
+        if let Some(f) = self.fetches.as_mut().and_then(|f| f.fetchers.get_mut(&id)) {
+            let out = f.handle(now.mono, from, msg);
+            self.fetch_outputs(now.mono, id, out);
+        }
         if let Some(b) = self.batch.as_mut() {
             if let Some(s) = b.senders.get_mut(&id) {
                 let out = s.handle(now.mono, from, msg);
@@ -418,6 +453,66 @@ impl FleetController {
         });
     }
 
+    fn start_fetches(&mut self, now: Instant) {
+        if self.fetches.is_some() {
+            return;
+        }
+        let Some((id, uavs)) = self.queued_fetches.pop_front() else {
+            return;
+        };
+        self.fetches = Some(Fetches {
+            id,
+            fetchers: BTreeMap::new(),
+            results: Vec::new(),
+        });
+        for uav in uavs {
+            let mut f = MissionFetcher::new(
+                (uav, AGENT_COMPONENT),
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+                now,
+            );
+            let out = f.start();
+            if let Some(b) = self.fetches.as_mut() {
+                b.fetchers.insert(uav, f);
+            }
+            self.fetch_outputs(now, uav, out);
+        }
+        self.finish_fetches(now);
+    }
+
+    fn fetch_outputs(&mut self, now: Instant, id: u8, out: Vec<FetchOutput>) {
+        for o in out {
+            match o {
+                FetchOutput::Send { peer, msg } => self.actions.push_back(Action::Send {
+                    to: Some(peer.0),
+                    msg,
+                }),
+                FetchOutput::Finished(r) => {
+                    if let Some(f) = self.fetches.as_mut() {
+                        f.results.push((id, r));
+                    }
+                }
+            }
+        }
+        self.finish_fetches(now);
+    }
+
+    fn finish_fetches(&mut self, now: Instant) {
+        let done = self
+            .fetches
+            .as_ref()
+            .is_some_and(|f| f.results.len() == f.fetchers.len());
+        if done {
+            if let Some(f) = self.fetches.take() {
+                self.actions.push_back(Action::Downloaded {
+                    batch: f.id,
+                    results: f.results,
+                });
+            }
+            self.start_fetches(now);
+        }
+    }
+
     /// Starts (or restarts) `id`'s upload in the running batch.
     fn attempt(&mut self, now: Instant, id: u8) {
         let Some(b) = self.batch.as_mut() else {
@@ -504,9 +599,14 @@ impl FleetController {
             .iter()
             .flat_map(|b| b.senders.values().filter_map(MissionSender::poll_timeout));
         let retries = self.batch.iter().flat_map(|b| b.retry_at.values().copied());
+        let fetches = self
+            .fetches
+            .iter()
+            .flat_map(|f| f.fetchers.values().filter_map(MissionFetcher::poll_timeout));
         lost.chain(rejoin)
             .chain(uploads)
             .chain(retries)
+            .chain(fetches)
             .chain(self.settle_at)
             .chain(self.next_tick)
             .min()
@@ -608,6 +708,26 @@ impl FleetController {
             }
         }
         self.finish_batch(t);
+        // Downloads.
+        let due: Vec<u8> = self
+            .fetches
+            .iter()
+            .flat_map(|f| {
+                f.fetchers
+                    .iter()
+                    .filter(|(_, x)| x.poll_timeout().is_some_and(|d| d <= t))
+                    .map(|(id, _)| *id)
+            })
+            .collect();
+        for id in due {
+            let out = self
+                .fetches
+                .as_mut()
+                .and_then(|f| f.fetchers.get_mut(&id))
+                .map(|x| x.handle_timeout(t))
+                .unwrap_or_default();
+            self.fetch_outputs(t, id, out);
+        }
         // The 1 Hz tick: our heartbeat, TIMESYNC to every live UAV.
         if t >= next_tick {
             self.next_tick = Some(t + self.cfg.tick);

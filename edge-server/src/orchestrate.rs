@@ -136,7 +136,7 @@ async fn wait_for_fleet(fleet: &FleetState, want: &[u8], limit: Duration) -> Vec
 /// A running control loop and the handles to drive it.
 struct Running {
     fleet: FleetState,
-    pushes: mpsc::Sender<Push>,
+    requests: mpsc::Sender<control::Request>,
     events: mpsc::UnboundedReceiver<ControlEvent>,
     stop: watch::Sender<bool>,
     task: tokio::task::JoinHandle<()>,
@@ -160,7 +160,7 @@ impl Running {
         info!(%endpoint, signed = key.is_some(), "MAVLink endpoint up");
         let fleet = FleetState::default();
         let (stop, stop_rx) = watch::channel(false);
-        let (pushes, push_rx) = mpsc::channel(1);
+        let (requests, request_rx) = mpsc::channel(1);
         let (events_tx, events) = mpsc::unbounded_channel();
         let task = tokio::spawn(
             Control {
@@ -171,11 +171,11 @@ impl Running {
                 config,
                 events: Some(events_tx),
             }
-            .run(push_rx, stop_rx),
+            .run(request_rx, stop_rx),
         );
         Ok(Self {
             fleet,
-            pushes,
+            requests,
             events,
             stop,
             task,
@@ -191,12 +191,23 @@ impl Running {
     ) -> Result<Vec<control::UploadResult>, OrchestrateError> {
         let stopped = || OrchestrateError::Plan("control plane stopped".into());
         let (done, done_rx) = oneshot::channel();
-        self.pushes
-            .send(Push {
+        self.requests
+            .send(control::Request::Push(Push {
                 missions,
                 plan,
                 done,
-            })
+            }))
+            .await
+            .map_err(|_| stopped())?;
+        done_rx.await.map_err(|_| stopped())
+    }
+
+    /// Reads every UAV's current mission at once; each UAV's result.
+    async fn fetch(&self, uavs: Vec<u8>) -> Result<Vec<control::Downloaded>, OrchestrateError> {
+        let stopped = || OrchestrateError::Plan("control plane stopped".into());
+        let (done, done_rx) = oneshot::channel();
+        self.requests
+            .send(control::Request::Fetch(control::Fetch { uavs, done }))
             .await
             .map_err(|_| stopped())?;
         done_rx.await.map_err(|_| stopped())
@@ -387,6 +398,42 @@ async fn repair_after(
         lost = adopt(ctl, m, plan, new, &r.changed, routes).await?;
     }
     Ok(())
+}
+
+/// The formation the UAVs of `mission` are flying, read back from their
+/// missions (mission download) and validated; `Err` says why not (a UAV
+/// silent or without an assignment, assignments that are no formation of
+/// this mission).
+async fn adopt_in_force(
+    ctl: &Running,
+    m: &MissionServe,
+    mission: &Mission,
+) -> Result<Result<Formation, String>, OrchestrateError> {
+    let ids: Vec<u8> = mission
+        .uavs
+        .iter()
+        .filter_map(|u| u8::try_from(u.id).ok())
+        .collect();
+    let mut assignments = std::collections::BTreeMap::new();
+    for (uav, r) in ctl.fetch(ids).await? {
+        let items = match r {
+            Ok(items) => items,
+            Err(e) => return Ok(Err(format!("UAV {uav}: mission download failed: {e}"))),
+        };
+        match a2uav_common::mission_items::decode(&items, m.home) {
+            Ok(a) => {
+                assignments.insert(u32::from(uav), a);
+            }
+            Err(e) => return Ok(Err(format!("UAV {uav}: no assignment: {e}"))),
+        }
+    }
+    let f = match crate::planner::adopt::adopted(mission, &m.q, &assignments) {
+        Ok(f) => f,
+        Err(e) => return Ok(Err(e.to_string())),
+    };
+    Ok(f.validate(mission, &m.q)
+        .map(|()| f)
+        .map_err(|e| format!("invalid formation: {e}")))
 }
 
 /// Share of the need kept in reserve by the energy trigger.
@@ -740,9 +787,38 @@ pub async fn run(
         if !away.is_empty() {
             info!(
                 ?away,
-                "UAVs away from σ: planning from their reported positions (edge restart?)"
+                "UAVs away from σ (edge restart?): reading their missions"
             );
-            emit("resumed", json!({ "away_from_sigma": away }));
+            let started = Instant::now();
+            match adopt_in_force(&ctl, &m, &mission).await? {
+                Ok(f) => {
+                    let plan_ms = started.elapsed().as_secs_f64() * 1e3;
+                    emit(
+                        "resumed",
+                        json!({ "away_from_sigma": away, "adopted": true }),
+                    );
+                    info!(
+                        expected_per_s = f.expected_accomplished_per_s,
+                        "adopted the formation the fleet is flying"
+                    );
+                    emit_plan(&f, plan_ms, "resumed");
+                    routes.replace(f.uavs.iter().filter_map(|u| u.next_hop.map(|h| (u.id, h))));
+                    // Nothing to push: the controller learns the plan in force.
+                    ctl.push(Vec::new(), Some(active_set(&f))).await?;
+                    let plan = Plan {
+                        formation: f,
+                        mission,
+                    };
+                    return keep_formation(&mut ctl, &m, plan, &routes, operator_rx).await;
+                }
+                Err(why) => {
+                    warn!(%why, "cannot adopt the fleet's missions; planning from the reported positions");
+                    emit(
+                        "resumed",
+                        json!({ "away_from_sigma": away, "adopted": false, "why": why }),
+                    );
+                }
+            }
         }
         let started = Instant::now();
         let f = plan_with(m.planner, &mission, &m.q, &m.milp)

@@ -9,6 +9,9 @@ uploads listed in the scenario and prints one JSON line per step:
   garbage   raw bytes and a frame with a broken CRC (must be ignored)
   other     a MISSION_COUNT addressed to another system (must be ignored)
   badparam  the same mission with level 250 (must be refused, PARAM3)
+  download  the mission read back as QGroundControl does on connect
+            (REQUEST_LIST, COUNT, REQUEST_INT per item, ACK): the good one,
+            since the bad one was refused
   timesync  a TIMESYNC request (must be answered with the echo)
 
 With a third argument (the fleet's signing passphrase) it instead uploads
@@ -50,6 +53,23 @@ def upload(m, sysid, items, timeout=10.0):
                                     it["p1"], it["p2"], it["p3"], it["p4"],
                                     it["x"], it["y"], it["z"], mav.MAV_MISSION_TYPE_MISSION)
     return None
+
+
+def download(m, sysid, timeout=10.0):
+    """Standard mission download; returns the items (or None)."""
+    m.mav.mission_request_list_send(sysid, 191, mav.MAV_MISSION_TYPE_MISSION)
+    count = m.recv_match(type="MISSION_COUNT", blocking=True, timeout=timeout)
+    if count is None:
+        return None
+    items = []
+    for seq in range(count.count):
+        m.mav.mission_request_int_send(sysid, 191, seq, mav.MAV_MISSION_TYPE_MISSION)
+        it = m.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=timeout)
+        if it is None or it.seq != seq:
+            return None
+        items.append(it)
+    m.mav.mission_ack_send(sysid, 191, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_MISSION)
+    return items
 
 
 def mission(level):
@@ -102,6 +122,12 @@ def main():
     emit(step="other", answered=req is not None)
 
     emit(step="badparam", ack=upload(m, sysid, mission(250)))
+
+    got = download(m, sysid)
+    emit(step="download", count=None if got is None else len(got),
+         commands=None if got is None else [i.command for i in got],
+         level=None if got is None else got[-1].param3,
+         x=None if got is None else got[0].x, want_x=mission(35)[0]["x"])
 
     t0 = int(time.time() * 1e9)
     m.mav.timesync_send(0, t0)

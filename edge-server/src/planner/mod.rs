@@ -12,6 +12,7 @@
 //! - [`assignment`]: concrete UAVs to positions, under the energy constraint.
 //! - [`layout`]: a formation before UAVs are assigned.
 
+pub mod adopt;
 pub mod assignment;
 pub mod compression;
 pub mod cost;
@@ -142,6 +143,20 @@ pub fn plan_with(
     };
     let uavs = assignment::assign(&layout, &compressed, m)?;
     let plan_time_ms = start.elapsed().as_secs_f64() * 1000.0;
+    let mut f = formation_of(kind.name(), m, uavs, &compressed);
+    f.plan_time_ms = plan_time_ms;
+    f.mip_gap = mip_gap;
+    Ok(f)
+}
+
+/// The formation of `uavs` over `m`, with the predictions `compressed`
+/// makes for each target (uncovered targets predicted at zero).
+pub(crate) fn formation_of(
+    planner: &str,
+    m: &Mission,
+    uavs: Vec<a2uav_common::formation::UavPlan>,
+    compressed: &[compression::Compressed],
+) -> Formation {
     let predictions: Vec<TargetPrediction> = m
         .targets
         .iter()
@@ -167,8 +182,8 @@ pub fn plan_with(
         .map(|p| p.expected_accomplished_per_s)
         .sum();
     let generated = m.fps * m.targets.len() as f64;
-    Ok(Formation {
-        planner: kind.name().into(),
+    Formation {
+        planner: planner.into(),
         edge: m.edge,
         r_com: m.r_com,
         r_sens: m.r_sens,
@@ -181,9 +196,9 @@ pub fn plan_with(
         } else {
             0.0
         },
-        plan_time_ms,
-        mip_gap,
-    })
+        plan_time_ms: 0.0,
+        mip_gap: None,
+    }
 }
 
 #[cfg(test)]

@@ -252,6 +252,9 @@ fn emit_plan(f: &Formation, plan_ms: f64, reason: &str) {
 struct Plan {
     formation: Formation,
     mission: Mission,
+    /// When the mission began at this edge (its first plan or adoption):
+    /// what is left of `mission.duration_s` is counted from here.
+    started: Instant,
 }
 
 /// Pushes `only` (or every UAV) of `f`; returns the UAVs that never took
@@ -290,30 +293,20 @@ async fn push_formation(
     Ok(failed)
 }
 
-/// The survivors of `plan` without `lost`, each starting where its
-/// telemetry says it is now.
-fn survivors(ctl: &Running, m: &MissionServe, plan: &Plan, lost: &[u32]) -> Mission {
-    let positions = control::snapshot(&ctl.fleet);
-    let mut out = plan.mission.clone();
-    // Only UAVs the control plane calls available: a dead idle UAV (whose
-    // loss asks for no repair) or one still proving it is back is no one's
-    // replacement.
-    out.uavs.retain(|u| {
-        !lost.contains(&u.id)
-            && positions
-                .iter()
-                .any(|s| u32::from(s.id) == u.id && s.available)
-    });
-    for u in &mut out.uavs {
-        if let Some(p) = positions
-            .iter()
-            .find(|s| u32::from(s.id) == u.id)
-            .and_then(|s| s.position)
-        {
-            (u.x, u.y) = (m.mission.edge.x + p[0], m.mission.edge.y + p[1]);
-        }
-    }
-    out
+/// The survivors of `plan` without `lost`, as the control plane sees them
+/// now (see [`crate::planner::repair::survivors`]).
+fn survivors(ctl: &Running, plan: &Plan, lost: &[u32]) -> Mission {
+    crate::planner::repair::survivors(&plan.mission, &control::snapshot(&ctl.fleet), lost)
+}
+
+/// What is left of `mission` now: the rest of the duration and of each
+/// battery ([`crate::planner::repair::remaining`]); what a new plan must fit.
+fn remaining(ctl: &Running, plan: &Plan, mission: &Mission) -> Mission {
+    crate::planner::repair::remaining(
+        mission,
+        &control::snapshot(&ctl.fleet),
+        plan.started.elapsed().as_secs_f64(),
+    )
 }
 
 /// Makes `new` the plan in force: routes, then the missions of `changed`.
@@ -362,9 +355,9 @@ async fn repair_after(
     // Each round removes at least one UAV from the plan's fleet: it ends.
     while !lost.is_empty() {
         let started = Instant::now();
-        let survivors = survivors(ctl, m, plan, &lost);
-        let r = match crate::planner::repair::repair(&plan.formation, &survivors, &m.q, &lost, opts)
-        {
+        let survivors = survivors(ctl, plan, &lost);
+        let now = remaining(ctl, plan, &survivors);
+        let r = match crate::planner::repair::repair(&plan.formation, &now, &m.q, &lost, opts) {
             Ok(r) => r,
             Err(e) => {
                 // The mission goes on with the formation it has.
@@ -394,6 +387,7 @@ async fn repair_after(
         let new = Plan {
             formation: r.formation,
             mission: survivors,
+            started: plan.started,
         };
         lost = adopt(ctl, m, plan, new, &r.changed, routes).await?;
     }
@@ -567,11 +561,12 @@ async fn operate(
     }
     let started = Instant::now();
     let mut edited = edited;
-    edited.uavs = survivors(ctl, m, plan, &[]).uavs;
+    edited.uavs = survivors(ctl, plan, &[]).uavs;
+    let now = remaining(ctl, plan, &edited);
     // A plan that fails or does not validate is the operator's answer,
     // not the mission's end: the formation in force stays.
-    let f = match plan_with(m.planner, &edited, &m.q, &m.milp) {
-        Ok(f) => match f.validate(&edited, &m.q) {
+    let f = match plan_with(m.planner, &now, &m.q, &m.milp) {
+        Ok(f) => match f.validate(&now, &m.q) {
             Ok(()) => f,
             Err(e) => {
                 return Ok(
@@ -600,6 +595,7 @@ async fn operate(
     let new = Plan {
         formation: f,
         mission: edited,
+        started: plan.started,
     };
     let refused = adopt(ctl, m, plan, new, &changed, routes).await?;
     if !refused.is_empty() {
@@ -623,7 +619,6 @@ async fn keep_formation(
     routes: &a2uav_common::quic::Routes,
     mut operator: mpsc::Receiver<crate::operator::Request>,
 ) -> Result<(), OrchestrateError> {
-    let started = Instant::now();
     let mut energy_tick = tokio::time::interval(Duration::from_secs(1));
     energy_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     // Each UAV's low battery is acted on (or warned about) once.
@@ -635,7 +630,7 @@ async fn keep_formation(
                 None => return Ok(()),
             },
             _ = energy_tick.tick() => {
-                let low: Vec<_> = low_batteries(ctl, m, &plan, started.elapsed())
+                let low: Vec<_> = low_batteries(ctl, m, &plan, plan.started.elapsed())
                     .into_iter()
                     .filter(|l| low_seen.insert(l.0))
                     .collect();
@@ -808,6 +803,7 @@ pub async fn run(
                     let plan = Plan {
                         formation: f,
                         mission,
+                        started: Instant::now(),
                     };
                     return keep_formation(&mut ctl, &m, plan, &routes, operator_rx).await;
                 }
@@ -834,6 +830,7 @@ pub async fn run(
         let mut plan = Plan {
             formation: f,
             mission,
+            started: Instant::now(),
         };
         if !refused.is_empty() {
             let refused: Vec<u32> = refused.into_iter().map(u32::from).collect();

@@ -24,6 +24,7 @@ use a2uav_common::qtable::QTable;
 use serde::Serialize;
 
 use super::{PlanError, PlannerKind, milp::MilpOptions, plan_with};
+use crate::fleet_controller::UavStatus;
 
 /// How a repair was made.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -144,8 +145,49 @@ pub fn changed(old: &Formation, new: &Formation) -> Vec<u32> {
     out
 }
 
+/// The mission as the fleet stands: `base` without `lost` and without the
+/// UAVs the control plane does not call available (a dead idle UAV, whose
+/// loss asks for no repair, or one still proving it is back, is no one's
+/// replacement), each starting where its telemetry puts it. Budgets and
+/// duration stay `base`'s; [`remaining`] gives what is left of them.
+pub fn survivors(base: &Mission, fleet: &[UavStatus], lost: &[u32]) -> Mission {
+    let mut out = base.clone();
+    let status = |id: u32| fleet.iter().find(|s| u32::from(s.id) == id);
+    out.uavs
+        .retain(|u| !lost.contains(&u.id) && status(u.id).is_some_and(|s| s.available));
+    for u in &mut out.uavs {
+        if let Some(p) = status(u.id).and_then(|s| s.position) {
+            (u.x, u.y) = (base.edge.x + p[0], base.edge.y + p[1]);
+        }
+    }
+    out
+}
+
+/// What is left of `m` `elapsed_s` into it, the input a repair or re-plan
+/// must fit: the rest of the duration, and each UAV's budget φ_u scaled by
+/// the battery it reports (`BATTERY_STATUS.battery_remaining`, when known
+/// and in 0..=100; else the full budget, as before any telemetry). So a
+/// half-empty idle UAV is not promoted into a place it can no longer hold
+/// and fly home from.
+pub fn remaining(m: &Mission, fleet: &[UavStatus], elapsed_s: f64) -> Mission {
+    let mut out = m.clone();
+    out.duration_s = (m.duration_s - elapsed_s.max(0.0)).max(0.0);
+    for u in &mut out.uavs {
+        let battery = fleet
+            .iter()
+            .find(|s| u32::from(s.id) == u.id)
+            .and_then(|s| s.battery_percent)
+            .filter(|p| (0..=100).contains(p));
+        if let Some(p) = battery {
+            u.energy_j *= f64::from(p) / 100.0;
+        }
+    }
+    out
+}
+
 /// Repairs `current` after `lost`; `survivors` is the mission without the
-/// lost UAVs, each survivor starting where it is now.
+/// lost UAVs, each survivor starting where it is now (with what is left of
+/// the mission and of each battery: [`remaining`]).
 pub fn repair(
     current: &Formation,
     survivors: &Mission,
@@ -434,5 +476,112 @@ pub(crate) mod tests {
         assert_eq!(r.kind, RepairKind::Local);
         assert!(r.changed.is_empty(), "{:?}", r.changed);
         assert!(r.promoted.is_empty());
+    }
+}
+
+#[cfg(test)]
+mod remaining_tests {
+    use super::tests::mission;
+    use super::*;
+    use crate::planner::tests::test_q;
+
+    fn status(
+        id: u8,
+        available: bool,
+        position: Option<[f64; 2]>,
+        battery: Option<i8>,
+    ) -> UavStatus {
+        UavStatus {
+            id,
+            alive: available,
+            silent_s: 0.0,
+            position,
+            battery_percent: battery,
+            on_station: true,
+            clock_offset_ms: None,
+            losses: 0,
+            excluded: false,
+            available,
+            battery_s_left: None,
+        }
+    }
+
+    #[test]
+    fn survivors_are_the_available_uavs_where_they_are_and_remaining_what_is_left() {
+        let m = mission(4);
+        let fleet = [
+            status(1, true, Some([0.0, 12.0]), Some(50)),
+            status(2, true, None, None),
+            status(3, false, Some([5.0, 5.0]), Some(90)),
+            status(4, true, Some([1.0, 1.0]), Some(-1)),
+        ];
+        let s = survivors(&m, &fleet, &[2]);
+        let ids: Vec<u32> = s.uavs.iter().map(|u| u.id).collect();
+        assert_eq!(ids, [1, 4], "2 lost, 3 not available");
+        assert_eq!((s.uavs[0].x, s.uavs[0].y), (100.0, 12.0), "relative to σ");
+        assert_eq!(s.duration_s, m.duration_s, "budgets untouched");
+        assert_eq!(s.uavs[0].energy_j, m.uavs[0].energy_j);
+        let r = remaining(&s, &fleet, 100.0);
+        assert_eq!(r.duration_s, m.duration_s - 100.0);
+        assert_eq!(r.uavs[0].energy_j, m.uavs[0].energy_j * 0.5);
+        assert_eq!(
+            r.uavs[1].energy_j, m.uavs[3].energy_j,
+            "-1: unknown, full budget"
+        );
+        assert_eq!(remaining(&s, &fleet, 1e9).duration_s, 0.0);
+    }
+
+    #[test]
+    fn a_half_empty_idle_uav_is_not_promoted_into_a_place_it_cannot_hold() {
+        let q = test_q();
+        let mut m = mission(5);
+        let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
+        let watcher = f
+            .active_uavs()
+            .find(|u| u.role == PlanRole::Watch)
+            .unwrap()
+            .clone();
+        let Some(NextHop::Uav(relay)) = watcher.next_hop else {
+            panic!("the watcher has a relay: {watcher:?}")
+        };
+        let hole = f.uavs.iter().find(|u| u.id == relay).unwrap().pos();
+        let idle: Vec<u32> = f
+            .uavs
+            .iter()
+            .filter(|u| u.role == PlanRole::Idle)
+            .map(|u| u.id)
+            .collect();
+        assert_eq!(idle.len(), 2, "{f:?}");
+        // Budgets: 1.5× what the hole needs, so any idle UAV at full charge
+        // could take it, and one at 50 % could not.
+        let need = energy_needed(&m, &m.uavs[0], hole);
+        for u in &mut m.uavs {
+            u.energy_j = 1.5 * need;
+        }
+        let fleet: Vec<UavStatus> = m
+            .uavs
+            .iter()
+            .map(|u| {
+                let id = u8::try_from(u.id).unwrap();
+                let p = f.uavs.iter().find(|p| p.id == u.id).unwrap();
+                let battery = if u.id == idle[0] { 50 } else { 100 };
+                status(
+                    id,
+                    u.id != relay,
+                    Some([p.x - m.edge.x, p.y - m.edge.y]),
+                    Some(battery),
+                )
+            })
+            .collect();
+        let base = survivors(&m, &fleet, &[relay]);
+        // Full budgets (as before): the first idle UAV (ties by id) goes.
+        let r = repair(&f, &base, &q, &[relay], &RepairOptions::default()).unwrap();
+        assert_eq!(r.promoted, [(relay, idle[0])]);
+        // What the batteries say: the half-empty one stays, the other goes.
+        let now = remaining(&base, &fleet, 0.0);
+        let r = repair(&f, &now, &q, &[relay], &RepairOptions::default()).unwrap();
+        assert_eq!(r.kind, RepairKind::Local, "{r:?}");
+        assert_eq!(r.promoted, [(relay, idle[1])]);
+        r.formation.validate(&now, &q).unwrap();
     }
 }

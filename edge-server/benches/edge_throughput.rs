@@ -89,14 +89,14 @@ fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
             report: None,
             record: None,
             drain: Duration::from_secs(5),
-            clocks: Default::default(),
             tls: None,
-            routes: Default::default(),
+            fleet_tree: None,
         };
         let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
         let (_req_tx, req_rx) = tokio::sync::mpsc::channel(1);
         let server = tokio::spawn(a2uav_edge::serve::run(
             cfg,
+            Default::default(),
             async {
                 done_rx.await.ok();
             },

@@ -140,12 +140,36 @@ pub struct ServeConfig {
     /// The open mission record (`--record`), opened by [`ServeConfig::open_record`].
     pub record: Option<crate::record::SharedRecord>,
     pub drain: Duration,
-    /// UAV clock offsets from TIMESYNC (empty without a control plane).
-    pub clocks: a2uav_common::timesync::ClockOffsets,
     /// The edge's certificate and the fleet CA: also serve QUIC (same port, UDP).
     pub tls: Option<FleetTls>,
-    /// Which hop may carry which origin's frames (QUIC peers are authenticated).
+    /// The fleet file's tree (UAV → next hop), the routes QUIC peers are
+    /// checked against until a plan says otherwise; `None` without a fleet.
+    pub fleet_tree: Option<Vec<(u32, a2uav_common::fleet::NextHop)>>,
+}
+
+/// The state the edge's parts share while it runs, handed to
+/// [`crate::serve::run`] by whoever owns it (the orchestrator, which also
+/// feeds it from the control plane, or the binary for a plain `serve`).
+#[derive(Clone, Debug, Default)]
+pub struct Shared {
+    /// UAV clock offsets from TIMESYNC (empty without a control plane).
+    pub clocks: a2uav_common::timesync::ClockOffsets,
+    /// Which hop may carry which origin's frames (QUIC peers are
+    /// authenticated); updated by every plan pushed.
     pub routes: Routes,
+}
+
+impl Shared {
+    /// Fresh handles for `cfg`: no clock offsets yet, the fleet file's routes.
+    pub fn for_config(cfg: &ServeConfig) -> Self {
+        Self {
+            clocks: Default::default(),
+            routes: cfg
+                .fleet_tree
+                .clone()
+                .map_or_else(Routes::default, Routes::tree),
+        }
+    }
 }
 
 impl ServeConfig {
@@ -157,7 +181,7 @@ impl ServeConfig {
             None => None,
         };
         let fleet_deadline = fleet.as_ref().map(|f| f.deadline_ms);
-        let (tls, routes) = match (&fleet, &s.fleet) {
+        let (tls, fleet_tree) = match (&fleet, &s.fleet) {
             (Some(f), Some(path)) => {
                 let tls = match &f.quic {
                     Some(q) => {
@@ -167,9 +191,9 @@ impl ServeConfig {
                     }
                     None => None,
                 };
-                (tls, Routes::tree(f.uavs.iter().map(|u| (u.id, u.next_hop))))
+                (tls, Some(f.uavs.iter().map(|u| (u.id, u.next_hop)).collect()))
             }
-            _ => (None, Routes::default()),
+            _ => (None, None),
         };
         let deadline_ms = s.deadline_ms.or(fleet_deadline).ok_or_else(|| {
             anyhow::anyhow!(
@@ -192,9 +216,8 @@ impl ServeConfig {
             report: s.report,
             record: None,
             drain: Duration::from_millis(s.drain_timeout_ms.unwrap_or(2000)),
-            clocks: a2uav_common::timesync::ClockOffsets::default(),
             tls,
-            routes,
+            fleet_tree,
         })
     }
 

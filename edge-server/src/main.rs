@@ -131,9 +131,12 @@ fn main() -> ExitCode {
                                 .await
                                 .map_err(anyhow::Error::from)
                         }
-                        None => a2uav_edge::serve::run(cfg, daemon::shutdown_signal(), reports)
-                            .await
-                            .map_err(anyhow::Error::from),
+                        None => {
+                            let shared = a2uav_edge::config::Shared::for_config(&cfg);
+                            a2uav_edge::serve::run(cfg, shared, daemon::shutdown_signal(), reports)
+                                .await
+                                .map_err(anyhow::Error::from)
+                        }
                     }
                 })?;
                 // The last handle on the record goes: SQLite closes it and

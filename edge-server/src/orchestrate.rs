@@ -693,14 +693,22 @@ async fn keep_formation(
 /// Plans, pushes and serves until `shutdown`.
 pub async fn run(
     m: MissionServe,
-    mut cfg: ServeConfig,
+    cfg: ServeConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
     reports: ReportRequests,
 ) -> Result<Report, OrchestrateError> {
-    let clocks = ClockOffsets::default();
-    cfg.clocks = clocks.clone();
-    let routes = cfg.routes.clone();
-    let mut ctl = Running::start(&m.endpoint, m.key.as_ref(), m.home, clocks, m.control).await?;
+    // The data plane judges tasks on the offsets the control plane
+    // measures, and checks QUIC peers against the routes it pushes.
+    let shared = crate::config::Shared::for_config(&cfg);
+    let routes = shared.routes.clone();
+    let mut ctl = Running::start(
+        &m.endpoint,
+        m.key.as_ref(),
+        m.home,
+        shared.clocks.clone(),
+        m.control,
+    )
+    .await?;
     let fleet_state = ctl.fleet.clone();
     let (operator_tx, operator_rx) = mpsc::channel(4);
     let socket = match &m.control_socket {
@@ -724,6 +732,7 @@ pub async fn run(
     let (serve_stop_tx, mut serve_stop_rx) = watch::channel(false);
     let serving = tokio::spawn(serve::run(
         cfg,
+        shared,
         async move {
             let _ = serve_stop_rx.changed().await;
         },

@@ -112,6 +112,7 @@ pub type ReportRequests = mpsc::Receiver<()>;
 /// Serves until `shutdown` resolves, then drains and returns the report.
 pub async fn run(
     cfg: ServeConfig,
+    shared: crate::config::Shared,
     shutdown: impl Future<Output = ()>,
     mut report_requests: ReportRequests,
 ) -> Result<Report, ServeError> {
@@ -199,7 +200,7 @@ pub async fn run(
     let quic_jobs = tokio::spawn(quic_frames(
         qframes_rx,
         cfg.limits,
-        cfg.clocks.clone(),
+        shared.clocks.clone(),
         job_tx.clone(),
         accounting.clone(),
     ));
@@ -223,12 +224,12 @@ pub async fn run(
             r = listener.accept() => match r {
                 Ok((stream, peer)) => {
                     let _ = stream.set_nodelay(true);
-                    conns.spawn(connection(stream, peer, cfg.limits, cfg.clocks.clone(), job_tx.clone(), accounting.clone(), stop_rx.clone()));
+                    conns.spawn(connection(stream, peer, cfg.limits, shared.clocks.clone(), job_tx.clone(), accounting.clone(), stop_rx.clone()));
                 }
                 Err(e) => warn!(error = %e, "accept failed"),
             },
             Some(incoming) = accept_quic(quic.as_ref()) => {
-                conns.spawn(receive(incoming, cfg.limits, cfg.routes.clone(), qframes_tx.clone(), refused.clone()));
+                conns.spawn(receive(incoming, cfg.limits, shared.routes.clone(), qframes_tx.clone(), refused.clone()));
             }
             Some(()) = report_requests.recv() => {
                 let r = accounting.report();

@@ -9,7 +9,7 @@ use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
+use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
 use a2uav_tests::{Daemon, TempDir, bin, start_edge};
 use serde_json::Value;
 

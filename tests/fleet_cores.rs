@@ -8,10 +8,11 @@ use std::time::{Duration, Instant};
 
 use a2uav_agent::flight::EnergyModel;
 use a2uav_agent::uav_controller::{self as agent, UavController, UavSetup};
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::PlanRole;
-use a2uav_common::geometry::Point;
-use a2uav_common::mission_items::{Assignment, Home, autopilot_items, encode};
+use a2uav_common::mav::mission_items::{Assignment, autopilot_items, encode};
+use a2uav_common::planning::geometry::Point;
+use a2uav_common::planning::vocabulary::Home;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use a2uav_edge::fleet_controller::{
     AGENT_COMPONENT, Action, ControllerConfig, EDGE, FleetController, Input, Now,
 };
@@ -224,7 +225,12 @@ impl World {
     fn done(
         &self,
         batch: u64,
-    ) -> Option<&Vec<(u8, Result<(), a2uav_common::mission_upload::UploadError>)>> {
+    ) -> Option<
+        &Vec<(
+            u8,
+            Result<(), a2uav_common::mav::mission_upload::UploadError>,
+        )>,
+    > {
         self.edge_actions.iter().find_map(|a| match a {
             Action::UploadDone { batch: b, results } if *b == batch => Some(results),
             _ => None,
@@ -236,9 +242,9 @@ fn watcher(uav: u8, x: f64, level: u32) -> Vec<MISSION_ITEM_INT_DATA> {
     let a = Assignment {
         position: Point::new(x, 30.0),
         altitude_m: 10.0,
-        role: PlanRole::Watch,
+        role: Role::Watch,
         target: Some(u32::from(uav)),
-        level: a2uav_common::level::CompressionLevel::new(level).ok(),
+        level: a2uav_common::planning::level::CompressionLevel::new(level).ok(),
         next_hop: NextHop::Edge,
         scenario_tag: None,
     };
@@ -314,7 +320,7 @@ fn a_fleet_takes_its_missions_flies_them_and_a_lost_uav_asks_for_one_repair() {
     assert_eq!(read.len(), 4);
     for (u, r) in read {
         let items = r.unwrap_or_else(|e| panic!("UAV {u}: {e}"));
-        let a = a2uav_common::mission_items::decode(&items, Home::default()).unwrap();
+        let a = a2uav_common::mav::mission_items::decode(&items, Home::default()).unwrap();
         assert_eq!(a.target, Some(u32::from(u)));
         assert_eq!(a.level.map(|l| l.get()), Some(50));
         assert!((a.position.x - f64::from(u) * 10.0).abs() < 0.01);

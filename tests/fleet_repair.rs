@@ -21,7 +21,7 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::qtable::QTable;
 use a2uav_tests::{Daemon, TempDir, bin, datasets, free_port, model_env, repo};
 use serde_json::Value;
 

@@ -9,7 +9,7 @@
 use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::qtable::QTable;
 use a2uav_tests::{Daemon, TempDir, bin, free_port, python, repo};
 use serde_json::Value;
 

@@ -15,8 +15,8 @@ use std::path::Path;
 use std::time::Duration;
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::quic::{FleetTls, Identity, STOP_REFUSED, certs};
-use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
+use a2uav_common::wire::quic::{FleetTls, Identity, STOP_REFUSED, certs};
+use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
 use a2uav_tests::{TempDir, start_edge};
 use serde_json::Value;
 
@@ -101,7 +101,7 @@ async fn connect(certs: &Path, me: u32, edge: SocketAddr) -> Result<quinn::Conne
 
 #[test]
 fn bad_quic_peers_and_streams_are_refused_and_good_ones_pass() {
-    a2uav_common::quic::install_crypto_provider();
+    a2uav_common::wire::quic::install_crypto_provider();
     let dir = TempDir::new("quic-bad");
     let certs_dir = dir.path("certs");
     certs::init(&certs_dir, 30).unwrap();

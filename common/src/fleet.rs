@@ -13,7 +13,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{FieldError, Validate};
-use crate::level::CompressionLevel;
+use crate::planning::level::CompressionLevel;
+use crate::planning::vocabulary::{NextHop, Role};
 
 /// `fleet.toml`.
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -93,16 +94,15 @@ pub enum Transport {
 
 impl MavlinkSection {
     /// σ's location as the origin of mission positions.
-    pub fn home(&self) -> crate::mission_items::Home {
-        crate::mission_items::Home {
+    pub fn home(&self) -> crate::planning::vocabulary::Home {
+        crate::planning::vocabulary::Home {
             lat_deg: self.home[0],
             lon_deg: self.home[1],
         }
     }
 }
 
-/// PX4 SITL's default home (Zürich), a common choice for loopback tests.
-pub const DEFAULT_HOME: [f64; 2] = [47.397_742, 8.545_594];
+use crate::planning::vocabulary::DEFAULT_HOME;
 
 fn default_home() -> [f64; 2] {
     DEFAULT_HOME
@@ -117,44 +117,6 @@ fn default_altitude() -> f32 {
 pub struct EdgeEntry {
     /// Where the edge's task listener is reached (`host:port`).
     pub data_addr: String,
-}
-
-/// Where a UAV sends its tasks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum NextHop {
-    /// Another UAV, by id.
-    Uav(u32),
-    /// The edge server σ (written `"edge"`).
-    #[serde(with = "edge_str")]
-    Edge,
-}
-
-mod edge_str {
-    use serde::{Deserialize, Deserializer, Serializer, de::Error};
-
-    pub fn serialize<S: Serializer>(s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str("edge")
-    }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<(), D::Error> {
-        let s = String::deserialize(d)?;
-        if s == "edge" {
-            Ok(())
-        } else {
-            Err(D::Error::custom(format!(
-                "expected \"edge\" or a UAV id, got {s:?}"
-            )))
-        }
-    }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Role {
-    /// Watches a target and generates tasks (and relays any children).
-    Watch,
-    /// Only relays its children's tasks.
-    Relay,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -262,6 +224,12 @@ impl Validate for Fleet {
             }
             if u.data_addr.trim().is_empty() {
                 return Err(FieldError::new(field("data_addr"), "expected host:port"));
+            }
+            if u.role == Role::Idle {
+                return Err(FieldError::new(
+                    field("role"),
+                    "a fleet entry watches or relays (\"watch\" or \"relay\"); \"idle\" is what a plan makes of a UAV it does not use",
+                ));
             }
             if u.role == Role::Watch {
                 if u.target.is_none() {
@@ -389,5 +357,14 @@ level = 10
             .unwrap_err()
             .to_string();
         assert!(err.contains("next_hop"), "{err}");
+    }
+
+    #[test]
+    fn an_idle_fleet_entry_is_refused_with_what_to_write() {
+        let err = parse(&FLEET.replace("role = \"relay\"", "role = \"idle\""))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("uav[0].role"), "{err}");
+        assert!(err.contains("\"watch\" or \"relay\""), "{err}");
     }
 }

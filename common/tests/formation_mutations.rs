@@ -6,13 +6,14 @@
 #![allow(clippy::unwrap_used)]
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{
-    Formation, FormationError, OverloadPolicy, PlanRole, TargetOut, TargetPrediction, UavPlan,
+use a2uav_common::planning::formation::{
+    Formation, FormationError, OverloadPolicy, TargetOut, TargetPrediction, UavPlan,
 };
-use a2uav_common::geometry::Point;
-use a2uav_common::mission::{LinkModel, Mission, TargetSpec, UavSpec};
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::geometry::Point;
+use a2uav_common::planning::mission::{LinkModel, Mission, TargetSpec, UavSpec};
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 
 fn q() -> QTable {
     QTable::synthetic(&[("tolerant", 0.2), ("fragile", 0.8)])
@@ -76,20 +77,12 @@ fn plan() -> Formation {
         r_sens: m.r_sens,
         targets: m.targets.iter().map(TargetOut::from).collect(),
         uavs: vec![
-            u(
-                1,
-                12.5,
-                0.0,
-                PlanRole::Relay,
-                None,
-                Some(NextHop::Edge),
-                None,
-            ),
+            u(1, 12.5, 0.0, Role::Relay, None, Some(NextHop::Edge), None),
             u(
                 2,
                 25.0,
                 0.0,
-                PlanRole::Watch,
+                Role::Watch,
                 Some(1),
                 Some(NextHop::Uav(1)),
                 lvl(50),
@@ -98,12 +91,12 @@ fn plan() -> Formation {
                 3,
                 0.0,
                 12.0,
-                PlanRole::Watch,
+                Role::Watch,
                 Some(2),
                 Some(NextHop::Edge),
                 lvl(50),
             ),
-            u(4, 0.0, 0.0, PlanRole::Idle, None, None, None),
+            u(4, 0.0, 0.0, Role::Idle, None, None, None),
         ],
         predictions: vec![],
         expected_accomplished_per_s: 0.0,
@@ -182,7 +175,7 @@ fn a_target_watched_twice_is_rejected() {
         id: 4,
         x: 25.0,
         y: 0.5,
-        role: PlanRole::Watch,
+        role: Role::Watch,
         target: Some(1),
         next_hop: Some(NextHop::Uav(1)),
         level: lvl(50),

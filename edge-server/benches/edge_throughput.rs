@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
-use a2uav_common::deadline::DeadlineMode;
-use a2uav_common::uav_to_edge::{Limits, Task, TaskHeader, encode};
+use a2uav_common::planning::deadline::DeadlineMode;
+use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode};
 use a2uav_edge::classifier::Classifier;
 use a2uav_edge::config::ServeConfig;
 use tokio::io::AsyncWriteExt;

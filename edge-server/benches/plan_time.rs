@@ -10,7 +10,7 @@
 
 use std::time::Instant;
 
-use a2uav_common::mission::Mission;
+use a2uav_common::planning::mission::Mission;
 use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
 
 mod support;
@@ -77,7 +77,7 @@ fn main() {
     for seed in 1..=3u64 {
         let mut m = Mission::random(seed, 12, 4, &scenarios);
         m.area = [100.0, 100.0];
-        m.edge = a2uav_common::geometry::Point::new(50.0, 0.0);
+        m.edge = a2uav_common::planning::geometry::Point::new(50.0, 0.0);
         for (i, t) in m.targets.iter_mut().enumerate() {
             t.x = 20.0 + 20.0 * i as f64;
             t.y = 25.0 + 15.0 * ((seed as usize + i) % 3) as f64;

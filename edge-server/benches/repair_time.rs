@@ -10,9 +10,10 @@
 
 use std::time::Instant;
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{Formation, PlanRole};
-use a2uav_common::mission::Mission;
+use a2uav_common::planning::formation::Formation;
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use a2uav_edge::planner::repair::{RepairOptions, local_repair, repair};
 use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
 
@@ -40,7 +41,7 @@ fn worst_relay(f: &Formation) -> u32 {
             .count()
     };
     f.active_uavs()
-        .filter(|u| u.role == PlanRole::Relay)
+        .filter(|u| u.role == Role::Relay)
         .max_by_key(|u| (below(u.id), std::cmp::Reverse(u.id)))
         .map_or(0, |u| u.id)
 }

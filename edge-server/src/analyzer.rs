@@ -16,11 +16,11 @@ use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::labels::{LabelMap, wnid_of_file_name};
-use a2uav_common::qtable::{
+use a2uav_common::planning::labels::{LabelMap, wnid_of_file_name};
+use a2uav_common::planning::qtable::{
     ImageRecord, QEntry, QTABLE_VERSION, QTable, ScenarioProfile, wilson95,
 };
-use a2uav_common::scenario::{ALL, Scenarios};
+use a2uav_common::planning::scenario::{ALL, Scenarios};
 use image::RgbImage;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

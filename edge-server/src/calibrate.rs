@@ -15,9 +15,10 @@
 use std::path::Path;
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{Formation, PlanRole, TargetOut, UavPlan};
-use a2uav_common::geometry::Point;
+use a2uav_common::planning::formation::{Formation, TargetOut, UavPlan};
+use a2uav_common::planning::geometry::Point;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use serde::Serialize;
 
 use crate::evaluate::{NetParams, SimTask, scenario_text, simulate};
@@ -88,9 +89,9 @@ pub fn chain_formation(hops: usize, r_com: f64) -> Formation {
             x: 0.0,
             y: SPACING_M * f64::from(id),
             role: if id as usize == hops {
-                PlanRole::Watch
+                Role::Watch
             } else {
-                PlanRole::Relay
+                Role::Relay
             },
             target: (id as usize == hops).then_some(1),
             next_hop: Some(if id == 1 {
@@ -253,7 +254,7 @@ mod tests {
         assert_eq!(f.uavs.len(), 4);
         assert_eq!(f.uavs[0].next_hop, Some(NextHop::Edge));
         assert_eq!(f.uavs[3].next_hop, Some(NextHop::Uav(3)));
-        assert_eq!(f.uavs[3].role, PlanRole::Watch);
+        assert_eq!(f.uavs[3].role, Role::Watch);
         for u in &f.uavs {
             let parent = match u.next_hop {
                 Some(NextHop::Uav(p)) => f.uavs[p as usize - 1].pos(),

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use a2uav_common::config::{ConfigError, load_toml};
-use a2uav_common::labels::{LabelError, LabelMap};
+use a2uav_common::planning::labels::{LabelError, LabelMap};
 use ndarray::ArrayView4;
 use ort::session::Session;
 use ort::value::TensorRef;

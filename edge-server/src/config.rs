@@ -4,10 +4,10 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml};
-use a2uav_common::deadline::DeadlineMode;
 use a2uav_common::fleet::Fleet;
-use a2uav_common::quic::{FleetTls, Identity, Routes};
-use a2uav_common::uav_to_edge::Limits;
+use a2uav_common::planning::deadline::DeadlineMode;
+use a2uav_common::wire::quic::{FleetTls, Identity, Routes};
+use a2uav_common::wire::uav_to_edge::Limits;
 use clap::Args;
 use serde::Deserialize;
 
@@ -144,7 +144,7 @@ pub struct ServeConfig {
     pub tls: Option<FleetTls>,
     /// The fleet file's tree (UAV → next hop), the routes QUIC peers are
     /// checked against until a plan says otherwise; `None` without a fleet.
-    pub fleet_tree: Option<Vec<(u32, a2uav_common::fleet::NextHop)>>,
+    pub fleet_tree: Option<Vec<(u32, a2uav_common::planning::vocabulary::NextHop)>>,
 }
 
 /// The state the edge's parts share while it runs, handed to
@@ -153,7 +153,7 @@ pub struct ServeConfig {
 #[derive(Clone, Debug, Default)]
 pub struct Shared {
     /// UAV clock offsets from TIMESYNC (empty without a control plane).
-    pub clocks: a2uav_common::timesync::ClockOffsets,
+    pub clocks: a2uav_common::mav::timesync::ClockOffsets,
     /// Which hop may carry which origin's frames (QUIC peers are
     /// authenticated); updated by every plan pushed.
     pub routes: Routes,
@@ -191,7 +191,10 @@ impl ServeConfig {
                     }
                     None => None,
                 };
-                (tls, Some(f.uavs.iter().map(|u| (u.id, u.next_hop)).collect()))
+                (
+                    tls,
+                    Some(f.uavs.iter().map(|u| (u.id, u.next_hop)).collect()),
+                )
             }
             _ => (None, None),
         };

@@ -14,10 +14,10 @@ use std::sync::{Arc, PoisonError, RwLock};
 use std::time::Instant;
 
 use a2uav_common::events::emit;
-use a2uav_common::mavlink_link::Link;
-use a2uav_common::mission_items::Home;
-use a2uav_common::mission_upload::UploadError;
-use a2uav_common::timesync::ClockOffsets;
+use a2uav_common::mav::mavlink_link::Link;
+use a2uav_common::mav::mission_upload::UploadError;
+use a2uav_common::mav::timesync::ClockOffsets;
+use a2uav_common::planning::vocabulary::Home;
 use mavlink::dialects::common::MISSION_ITEM_INT_DATA;
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{debug, info, warn};

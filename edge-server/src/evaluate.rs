@@ -20,11 +20,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{Formation, PlanRole};
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::QTable;
-use a2uav_common::scenario::ALL;
+use a2uav_common::planning::formation::Formation;
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::scenario::ALL;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -102,7 +103,7 @@ pub fn tasks_for(
     allowed: &[usize],
 ) -> Result<Vec<SimTask>, String> {
     let mut out = Vec::new();
-    for u in f.uavs.iter().filter(|u| u.role == PlanRole::Watch) {
+    for u in f.uavs.iter().filter(|u| u.role == Role::Watch) {
         let (Some(target), Some(level)) = (u.target, u.level) else {
             continue;
         };
@@ -178,10 +179,10 @@ pub fn scenario_text(
         let _ = writeln!(s, "param {k} {v}");
     }
     let _ = writeln!(s, "node 0 {} {}", f.edge.x, f.edge.y);
-    for u in f.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
+    for u in f.uavs.iter().filter(|u| u.role != Role::Idle) {
         let _ = writeln!(s, "node {} {} {}", u.id, u.x, u.y);
     }
-    for u in f.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
+    for u in f.uavs.iter().filter(|u| u.role != Role::Idle) {
         let nh = match u.next_hop {
             Some(NextHop::Uav(p)) => p,
             _ => 0,

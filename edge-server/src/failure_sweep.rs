@@ -44,10 +44,11 @@
 
 use std::path::Path;
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{Formation, PlanRole};
-use a2uav_common::mission::{LinkModel, Mission};
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::formation::Formation;
+use a2uav_common::planning::mission::{LinkModel, Mission};
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use serde::{Deserialize, Serialize};
 
 use crate::evaluate::{
@@ -107,7 +108,7 @@ pub fn failing_relay(f: &Formation) -> Option<(u32, Vec<u32>)> {
     };
     let behind = |relay: u32| -> Vec<u32> {
         f.active_uavs()
-            .filter(|w| w.role == PlanRole::Watch)
+            .filter(|w| w.role == Role::Watch)
             .filter(|w| {
                 let mut at = parent(w.id);
                 for _ in 0..f.uavs.len() {
@@ -123,7 +124,7 @@ pub fn failing_relay(f: &Formation) -> Option<(u32, Vec<u32>)> {
             .collect()
     };
     f.active_uavs()
-        .filter(|u| u.role == PlanRole::Relay)
+        .filter(|u| u.role == Role::Relay)
         .map(|u| (u.id, behind(u.id)))
         .filter(|(_, w)| !w.is_empty())
         .max_by(|(a, wa), (b, wb)| wa.len().cmp(&wb.len()).then(b.cmp(a)))
@@ -262,7 +263,7 @@ pub fn scenario(
     // realisation until the failure (an idle node added to one of them
     // alone changed how the start-up contention went, and with it scores
     // long before the failure).
-    for u in before.uavs.iter().filter(|u| u.role == PlanRole::Idle) {
+    for u in before.uavs.iter().filter(|u| u.role == Role::Idle) {
         let _ = writeln!(s, "node {} {} {}", u.id, u.x, u.y);
     }
     let _ = writeln!(s, "fail {FAIL_AT_S} {failed}");
@@ -276,8 +277,8 @@ pub fn scenario(
         let b = before.uavs.iter().find(|u| u.id == id);
         let a = rec.formation.uavs.iter().find(|u| u.id == id);
         match (b, a) {
-            (Some(b), _) if b.role == PlanRole::Idle => false,
-            (Some(b), Some(a)) => a.role == PlanRole::Idle || b.pos().dist(a.pos()) > 1e-6,
+            (Some(b), _) if b.role == Role::Idle => false,
+            (Some(b), Some(a)) => a.role == Role::Idle || b.pos().dist(a.pos()) > 1e-6,
             _ => false,
         }
     };
@@ -294,7 +295,7 @@ pub fn scenario(
         ) else {
             continue;
         };
-        if a.role == PlanRole::Idle {
+        if a.role == Role::Idle {
             continue;
         }
         if b.pos().dist(a.pos()) > 1e-6 || flies(*id) {
@@ -530,7 +531,7 @@ fn compute(
     let watches = |f: &Formation, src: u32| {
         f.uavs
             .iter()
-            .find(|u| u.id == src && u.role == PlanRole::Watch)
+            .find(|u| u.id == src && u.role == Role::Watch)
             .and_then(|u| u.target)
     };
     let target_of = |t: &SimTask| match (&rec, t.seq >= PHASE2_SEQ) {
@@ -539,7 +540,7 @@ fn compute(
     };
     let covered: Vec<u32> = f0
         .active_uavs()
-        .filter(|u| u.role == PlanRole::Watch)
+        .filter(|u| u.role == Role::Watch)
         .filter_map(|u| u.target)
         .collect();
     let orphan_targets: Vec<u32> = orphans.iter().filter_map(|w| watches(&f0, *w)).collect();

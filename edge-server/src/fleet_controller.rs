@@ -48,12 +48,12 @@
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
 
-use a2uav_common::geometry::Point;
-use a2uav_common::mission_download::{FetchOutput, MissionFetcher};
-use a2uav_common::mission_items::Home;
-use a2uav_common::mission_protocol::Peer;
-use a2uav_common::mission_upload::{MissionSender, SenderOutput, UploadError};
-use a2uav_common::timesync::ClockOffsets;
+use a2uav_common::mav::mission_download::{FetchOutput, MissionFetcher};
+use a2uav_common::mav::mission_protocol::Peer;
+use a2uav_common::mav::mission_upload::{MissionSender, SenderOutput, UploadError};
+use a2uav_common::mav::timesync::ClockOffsets;
+use a2uav_common::planning::geometry::Point;
+use a2uav_common::planning::vocabulary::Home;
 use mavlink::dialects::common::{
     MISSION_ITEM_INT_DATA, MavMessage, MavMissionType, MavType, TIMESYNC_DATA,
 };
@@ -733,7 +733,7 @@ impl FleetController {
             self.next_tick = Some(t + self.cfg.tick);
             self.actions.push_back(Action::Send {
                 to: None,
-                msg: a2uav_common::mavlink_link::heartbeat(MavType::MAV_TYPE_GCS),
+                msg: a2uav_common::mav::mavlink_link::heartbeat(MavType::MAV_TYPE_GCS),
             });
             let alive: Vec<u8> = self
                 .uavs

@@ -19,8 +19,8 @@
 
 use std::collections::BTreeMap;
 
-use a2uav_common::qtable::QTable;
-use a2uav_common::scenario::ALL;
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::scenario::ALL;
 use serde::Serialize;
 
 use crate::analyzer::aggregate;
@@ -144,7 +144,7 @@ pub fn fold_sizes(q: &QTable, folds: usize) -> Result<FoldSizes, String> {
 mod tests {
     use super::*;
     use a2uav_common::CompressionLevel;
-    use a2uav_common::qtable::{ImageRecord, QTABLE_VERSION, ScenarioProfile};
+    use a2uav_common::planning::qtable::{ImageRecord, QTABLE_VERSION, ScenarioProfile};
 
     /// Ten images of class A (always right at level 1, wrong at level 2
     /// when their number is odd) and ten of class B.
@@ -269,7 +269,7 @@ mod tests {
 
     #[test]
     fn tasks_are_drawn_from_the_test_fold_only() {
-        use a2uav_common::mission::{Mission, TargetSpec};
+        use a2uav_common::planning::mission::{Mission, TargetSpec};
         let q = table();
         let mut m = Mission::random(1, 3, 1, &["a".to_string()]);
         m.targets = vec![TargetSpec {

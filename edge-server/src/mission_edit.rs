@@ -5,8 +5,8 @@
 //! The commands arrive as one JSON object per line on the edge's control
 //! socket ([`crate::operator`]); `a2uav-edge mission …` sends them.
 
-use a2uav_common::mission::{Mission, TargetSpec};
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::mission::{Mission, TargetSpec};
+use a2uav_common::planning::qtable::QTable;
 use serde::{Deserialize, Serialize};
 
 /// One operator command (`{"cmd": "add_target", …}`).

@@ -20,12 +20,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use a2uav_common::events::emit;
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{Formation, PlanRole, UavPlan};
-use a2uav_common::mavlink_link::{Endpoint, Link, SigningKey};
-use a2uav_common::mission::Mission;
-use a2uav_common::mission_items::{Assignment, Home, encode, scenario_tag};
-use a2uav_common::qtable::QTable;
+use a2uav_common::mav::mavlink_link::{Endpoint, Link, SigningKey};
+use a2uav_common::mav::mission_items::{Assignment, encode, scenario_tag};
+use a2uav_common::planning::formation::{Formation, UavPlan};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::vocabulary::Home;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use serde_json::json;
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{info, warn};
@@ -37,7 +39,7 @@ use crate::control::{
 use crate::planner::{PlannerKind, milp::MilpOptions, plan_with};
 use crate::report::Report;
 use crate::serve::{self, ReportRequests, ServeError};
-use a2uav_common::timesync::ClockOffsets;
+use a2uav_common::mav::timesync::ClockOffsets;
 
 /// Everything `serve --mission` needs besides the serve configuration.
 #[derive(Debug, Clone)]
@@ -317,7 +319,7 @@ async fn adopt(
     plan: &mut Plan,
     new: Plan,
     changed: &[u32],
-    routes: &a2uav_common::quic::Routes,
+    routes: &a2uav_common::wire::quic::Routes,
 ) -> Result<Vec<u32>, OrchestrateError> {
     let hops = |f: &Formation| -> Vec<(u32, NextHop)> {
         f.uavs
@@ -350,7 +352,7 @@ async fn repair_after(
     plan: &mut Plan,
     mut lost: Vec<u32>,
     opts: &crate::planner::repair::RepairOptions,
-    routes: &a2uav_common::quic::Routes,
+    routes: &a2uav_common::wire::quic::Routes,
 ) -> Result<(), OrchestrateError> {
     // Each round removes at least one UAV from the plan's fleet: it ends.
     while !lost.is_empty() {
@@ -414,7 +416,7 @@ async fn adopt_in_force(
             Ok(items) => items,
             Err(e) => return Ok(Err(format!("UAV {uav}: mission download failed: {e}"))),
         };
-        match a2uav_common::mission_items::decode(&items, m.home) {
+        match a2uav_common::mav::mission_items::decode(&items, m.home) {
             Ok(a) => {
                 assignments.insert(u32::from(uav), a);
             }
@@ -471,7 +473,7 @@ async fn send_home(
     m: &MissionServe,
     plan: &mut Plan,
     low: Vec<(u32, f64, f64)>,
-    routes: &a2uav_common::quic::Routes,
+    routes: &a2uav_common::wire::quic::Routes,
 ) -> Result<(), OrchestrateError> {
     for (uav, left, need) in &low {
         warn!(
@@ -515,7 +517,7 @@ async fn send_home(
         id,
         x: m.mission.edge.x,
         y: m.mission.edge.y,
-        role: PlanRole::Idle,
+        role: Role::Idle,
         target: None,
         next_hop: None,
         level: None,
@@ -538,7 +540,7 @@ async fn operate(
     m: &MissionServe,
     plan: &mut Plan,
     command: &crate::mission_edit::OperatorCommand,
-    routes: &a2uav_common::quic::Routes,
+    routes: &a2uav_common::wire::quic::Routes,
 ) -> Result<serde_json::Value, OrchestrateError> {
     use crate::mission_edit::{Edit, apply};
     let status = |plan: &Plan| {
@@ -616,7 +618,7 @@ async fn keep_formation(
     ctl: &mut Running,
     m: &MissionServe,
     mut plan: Plan,
-    routes: &a2uav_common::quic::Routes,
+    routes: &a2uav_common::wire::quic::Routes,
     mut operator: mpsc::Receiver<crate::operator::Request>,
 ) -> Result<(), OrchestrateError> {
     let mut energy_tick = tokio::time::interval(Duration::from_secs(1));
@@ -667,7 +669,7 @@ async fn keep_formation(
                         id: spec.id,
                         x: here.0,
                         y: here.1,
-                        role: PlanRole::Idle,
+                        role: Role::Idle,
                         target: None,
                         next_hop: None,
                         level: None,

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::qtable::QTable;
 use plotters::prelude::*;
 
 type PlotResult = Result<Vec<PathBuf>, String>;
@@ -175,7 +175,7 @@ pub fn model_comparison(tables: &[QTable], scenario: &str, dir: &Path) -> PlotRe
 /// Draws a formation: σ, targets, UAVs by role, links, watcher levels.
 /// The file extension (`.png` or `.svg`) picks the format.
 pub fn formation_plot(
-    f: &a2uav_common::formation::Formation,
+    f: &a2uav_common::planning::formation::Formation,
     area: [f64; 2],
     path: &Path,
 ) -> Result<(), String> {
@@ -197,11 +197,11 @@ pub fn formation_plot(
 
 fn draw_formation<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
-    f: &a2uav_common::formation::Formation,
+    f: &a2uav_common::planning::formation::Formation,
     area: [f64; 2],
 ) -> Result<(), String> {
-    use a2uav_common::fleet::NextHop;
-    use a2uav_common::formation::PlanRole;
+    use a2uav_common::planning::vocabulary::NextHop;
+    use a2uav_common::planning::vocabulary::Role;
     let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let covered = f.predictions.iter().filter(|p| p.covered).count();
@@ -230,7 +230,7 @@ fn draw_formation<DB: DrawingBackend>(
         Some(NextHop::Uav(id)) => f.uavs.iter().find(|u| u.id == *id).map(|u| (u.x, u.y)),
         _ => Some((f.edge.x, f.edge.y)),
     };
-    for u in f.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
+    for u in f.uavs.iter().filter(|u| u.role != Role::Idle) {
         if let Some(p) = pos_of(&u.next_hop) {
             chart
                 .draw_series(LineSeries::new(
@@ -253,7 +253,7 @@ fn draw_formation<DB: DrawingBackend>(
         .draw_series(
             f.uavs
                 .iter()
-                .filter(|u| u.role == PlanRole::Relay)
+                .filter(|u| u.role == Role::Relay)
                 .map(|u| Circle::new((u.x, u.y), 2, BLUE.filled())),
         )
         .map_err(|e| err(&e))?
@@ -264,7 +264,7 @@ fn draw_formation<DB: DrawingBackend>(
         .draw_series(
             f.uavs
                 .iter()
-                .filter(|u| u.role == PlanRole::Watch)
+                .filter(|u| u.role == Role::Watch)
                 .map(|u| Circle::new((u.x, u.y), 5, green.filled())),
         )
         .map_err(|e| err(&e))?
@@ -274,7 +274,7 @@ fn draw_formation<DB: DrawingBackend>(
         .draw_series(
             f.uavs
                 .iter()
-                .filter(|u| u.role == PlanRole::Watch)
+                .filter(|u| u.role == Role::Watch)
                 .filter_map(|u| {
                     u.level.map(|l| {
                         Text::new(

@@ -24,8 +24,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use a2uav_common::clock::now_us;
-use a2uav_common::deadline::DeadlineMode;
-use a2uav_common::quic::Refusal;
+use a2uav_common::planning::deadline::DeadlineMode;
+use a2uav_common::wire::quic::Refusal;
 use rusqlite::{Connection, OpenFlags, OptionalExtension, params};
 use serde::Serialize;
 use serde_json::Value;

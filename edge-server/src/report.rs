@@ -10,8 +10,8 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use a2uav_common::deadline::{DeadlineMode, on_time};
-use a2uav_common::quic::Refusal;
+use a2uav_common::planning::deadline::{DeadlineMode, on_time};
+use a2uav_common::wire::quic::Refusal;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 

@@ -13,9 +13,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex, PoisonError};
 
 use a2uav_common::clock::now_us;
-use a2uav_common::connection::FrameReader;
 use a2uav_common::events::emit;
-use a2uav_common::uav_to_edge::{Limits, TaskHeader, decode};
+use a2uav_common::wire::connection::FrameReader;
+use a2uav_common::wire::uav_to_edge::{Limits, TaskHeader, decode};
 use serde_json::json;
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, watch};
@@ -26,8 +26,8 @@ use crate::classifier::{Classifier, ClassifierError};
 use crate::config::ServeConfig;
 use crate::record::{self, SharedRecord};
 use crate::report::{Accounting, Outcome, Report};
-use a2uav_common::quic::{OnRefused, QuicFrame, receive};
-use a2uav_common::timesync::ClockOffsets;
+use a2uav_common::mav::timesync::ClockOffsets;
+use a2uav_common::wire::quic::{OnRefused, QuicFrame, receive};
 
 /// A task waiting for inference.
 #[derive(Debug)]
@@ -83,7 +83,7 @@ impl Ledger {
         self.acc().bad_connection();
     }
 
-    fn quic_refused(&self, why: a2uav_common::quic::Refusal) {
+    fn quic_refused(&self, why: a2uav_common::wire::quic::Refusal) {
         self.write(|r| r.refusal(Some(why)));
         self.acc().quic_refused(why);
     }
@@ -288,7 +288,11 @@ fn write_report(path: Option<&PathBuf>, report: &Report) {
 
 /// A decoded task as a job, its creation time moved onto the edge clock
 /// (it was stamped on the UAV's).
-fn job(mut task: a2uav_common::uav_to_edge::Task, arrival_us: u64, clocks: &ClockOffsets) -> Job {
+fn job(
+    mut task: a2uav_common::wire::uav_to_edge::Task,
+    arrival_us: u64,
+    clocks: &ClockOffsets,
+) -> Job {
     task.header.created_us = clocks.to_edge_us(task.header.origin_uav, task.header.created_us);
     Job {
         header: task.header,

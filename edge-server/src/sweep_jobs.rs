@@ -32,7 +32,7 @@
 
 use std::path::{Path, PathBuf};
 
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::qtable::QTable;
 use serde::{Deserialize, Serialize};
 
 use crate::evaluate::NetParams;

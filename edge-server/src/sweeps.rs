@@ -21,8 +21,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -345,7 +345,7 @@ pub fn run_one(
     if i.sweep == "point" && (o.point_area_m - m.area[0]).abs() > 1e-9 {
         let k = o.point_area_m / m.area[0];
         m.area = [o.point_area_m, o.point_area_m];
-        m.edge = a2uav_common::geometry::Point::new(m.edge.x * k, m.edge.y * k);
+        m.edge = a2uav_common::planning::geometry::Point::new(m.edge.x * k, m.edge.y * k);
         for t in &mut m.targets {
             (t.x, t.y) = (t.x * k, t.y * k);
         }
@@ -353,7 +353,7 @@ pub fn run_one(
             (u.x, u.y) = (u.x * k, u.y * k);
         }
     }
-    m.link = a2uav_common::mission::LinkModel::Constant {
+    m.link = a2uav_common::planning::mission::LinkModel::Constant {
         bytes_per_s: o.link_bytes_per_s,
     };
     if o.geometry == Geometry::Reachable {
@@ -647,13 +647,16 @@ mod tests {
         let scen = vec!["maritime".to_string()];
         for seed in 1..20 {
             let mut m = Mission::random(seed, 20, 4, &scen);
-            let far = m
-                .targets
-                .iter()
-                .any(|t| m.edge.dist(a2uav_common::geometry::Point::new(t.x, t.y)) > 80.0);
+            let far = m.targets.iter().any(|t| {
+                m.edge
+                    .dist(a2uav_common::planning::geometry::Point::new(t.x, t.y))
+                    > 80.0
+            });
             place_reachable(&mut m, seed);
             for t in &m.targets {
-                let d = m.edge.dist(a2uav_common::geometry::Point::new(t.x, t.y));
+                let d = m
+                    .edge
+                    .dist(a2uav_common::planning::geometry::Point::new(t.x, t.y));
                 assert!(d <= 16.0 * 5.0 + 1e-9, "seed {seed}: {d} m");
                 assert!(t.y >= m.edge.y && (0.0..=500.0).contains(&t.x));
             }

@@ -6,9 +6,9 @@
 use std::path::{Path, PathBuf};
 
 use a2uav_common::config::load_toml;
-use a2uav_common::labels::wnid_of_file_name;
-use a2uav_common::qtable::QTable;
-use a2uav_common::scenario::Scenarios;
+use a2uav_common::planning::labels::wnid_of_file_name;
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::scenario::Scenarios;
 use a2uav_edge::analyzer::{AnalyzeError, AnalyzeOptions, analyze, parse_levels};
 use a2uav_edge::classifier::Classifier;
 

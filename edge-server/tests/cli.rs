@@ -46,7 +46,7 @@ fn missing_deadline_is_explained() {
 
 /// A small Q table on disk (two scenarios, every level).
 fn write_q(dir: &std::path::Path) -> std::path::PathBuf {
-    let q = a2uav_common::qtable::QTable::synthetic(&[("maritime", 0.2), ("tools", 0.7)]);
+    let q = a2uav_common::planning::qtable::QTable::synthetic(&[("maritime", 0.2), ("tools", 0.7)]);
     let p = dir.join("q.json");
     std::fs::write(&p, q.to_json()).unwrap();
     p

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use a2uav_common::labels::wnid_of_file_name;
+use a2uav_common::planning::labels::wnid_of_file_name;
 use a2uav_edge::classifier::Classifier;
 
 fn repo() -> PathBuf {

@@ -3,7 +3,7 @@
 //! must re-encode to the same bytes.
 #![no_main]
 
-use a2uav_common::uav_to_edge::{Limits, check, decode, encode};
+use a2uav_common::wire::uav_to_edge::{Limits, check, decode, encode};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

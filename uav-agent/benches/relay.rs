@@ -15,8 +15,8 @@ use a2uav_agent::stats::StatsHandle;
 use a2uav_agent::uplink::{self, UplinkConfig, Upstream};
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
-use a2uav_common::connection::FrameReader;
-use a2uav_common::uav_to_edge::{Limits, Task, TaskHeader, encode, peek_route};
+use a2uav_common::wire::connection::FrameReader;
+use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode, peek_route};
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, watch};
@@ -62,7 +62,7 @@ async fn start_relay(upstream: String) -> String {
     // The next hop never changes here; a dropped sender means "keep it".
     let (_, up_rx) = watch::channel(Upstream {
         addr: upstream,
-        hop: a2uav_common::fleet::NextHop::Edge,
+        hop: a2uav_common::planning::vocabulary::NextHop::Edge,
     });
     tokio::spawn(uplink::run(cfg, up_rx, rx, stop_rx.clone(), stats.clone()));
     tokio::spawn(relay::accept(

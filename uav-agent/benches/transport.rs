@@ -18,10 +18,10 @@ use a2uav_agent::uplink::{self, QueuedTask, UplinkConfig, Upstream};
 use a2uav_agent::uplink_quic;
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
-use a2uav_common::connection::FrameReader;
-use a2uav_common::fleet::NextHop;
-use a2uav_common::quic::{FleetTls, Identity, OnRefused, QuicFrame, Routes, certs, receive};
-use a2uav_common::uav_to_edge::{Limits, Task, TaskHeader, encode, peek_route};
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::wire::connection::FrameReader;
+use a2uav_common::wire::quic::{FleetTls, Identity, OnRefused, QuicFrame, Routes, certs, receive};
+use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode, peek_route};
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 

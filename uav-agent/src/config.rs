@@ -8,15 +8,16 @@ use std::time::Duration;
 use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml, load_toml_or_json};
 use std::collections::BTreeMap;
 
-use a2uav_common::fleet::{Fleet, MavlinkSection, NextHop, Role, Transport, UavEntry};
-use a2uav_common::mavlink_link::{Endpoint, SigningKey};
-use a2uav_common::mission::Mission;
-use a2uav_common::mission_items::Home;
-use a2uav_common::quic::{FleetTls, Identity};
+use a2uav_common::fleet::{Fleet, MavlinkSection, Transport, UavEntry};
+use a2uav_common::mav::mavlink_link::{Endpoint, SigningKey};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::vocabulary::Home;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
+use a2uav_common::wire::quic::{FleetTls, Identity};
 
 use crate::control::ControlConfig;
 use crate::flight::EnergyModel;
-use a2uav_common::uav_to_edge::Limits;
+use a2uav_common::wire::uav_to_edge::Limits;
 use clap::Args;
 use serde::Deserialize;
 
@@ -305,14 +306,14 @@ impl AgentConfig {
             .flat_map(|m| m.targets.iter().map(|t| (t.id, t.scenario.clone())))
             .collect();
         let mut scenario_names: Vec<String> = match &s.scenarios {
-            Some(p) => load_toml::<a2uav_common::scenario::Scenarios>(p)?
+            Some(p) => load_toml::<a2uav_common::planning::scenario::Scenarios>(p)?
                 .scenarios
                 .into_iter()
                 .map(|x| x.name)
                 .collect(),
             None => Vec::new(),
         };
-        scenario_names.push(a2uav_common::scenario::ALL.to_string());
+        scenario_names.push(a2uav_common::planning::scenario::ALL.to_string());
         let control = control_config(&s, &fleet, &fleet_path, id, mission.as_ref())?;
         let transport = s.transport.unwrap_or(entry.transport);
         let tls = match &fleet.quic {

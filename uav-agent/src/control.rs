@@ -11,8 +11,8 @@ use std::io;
 use std::time::{Duration, Instant};
 
 use a2uav_common::events::emit;
-use a2uav_common::mavlink_link::{Endpoint, Link, SigningKey};
-use a2uav_common::mission_items::Home;
+use a2uav_common::mav::mavlink_link::{Endpoint, Link, SigningKey};
+use a2uav_common::planning::vocabulary::Home;
 use tokio::sync::watch;
 use tokio::time::sleep_until;
 use tracing::{info, warn};
@@ -41,7 +41,7 @@ fn now() -> Now {
     }
 }
 
-async fn recv_opt(l: Option<&Link>) -> io::Result<a2uav_common::mavlink_link::Received> {
+async fn recv_opt(l: Option<&Link>) -> io::Result<a2uav_common::mav::mavlink_link::Received> {
     match l {
         Some(l) => l.recv().await,
         None => std::future::pending().await,

@@ -5,7 +5,7 @@
 //! per second of mission, so the battery the edge sees in `BATTERY_STATUS`
 //! drains the way the energy constraint of the plan assumed.
 
-use a2uav_common::geometry::Point;
+use a2uav_common::planning::geometry::Point;
 
 /// The planner's energy model for one UAV.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -20,7 +20,7 @@ pub struct EnergyModel {
 
 impl Default for EnergyModel {
     fn default() -> Self {
-        use a2uav_common::mission::defaults::*;
+        use a2uav_common::planning::mission::defaults::*;
         Self {
             capacity_j: ENERGY_J,
             beta_j_per_m: BETA_J_PER_M,

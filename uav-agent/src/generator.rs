@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
-use a2uav_common::uav_to_edge::{Task, TaskHeader, encode};
+use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
 use tokio::sync::{mpsc, watch};
 use tracing::{info, warn};
 

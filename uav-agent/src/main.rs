@@ -54,13 +54,13 @@ fn main() -> ExitCode {
             .build()
             .context("starting the async runtime")?;
         if matches!(cli.command, Some(Command::Validate)) {
-            if cfg.entry.role == a2uav_common::fleet::Role::Watch {
+            if cfg.entry.role == a2uav_common::planning::vocabulary::Role::Watch {
                 a2uav_agent::run::open_source(
                     &cfg,
                     cfg.entry
                         .scenario
                         .as_deref()
-                        .unwrap_or(a2uav_common::scenario::ALL),
+                        .unwrap_or(a2uav_common::planning::scenario::ALL),
                 )?;
             }
             println!(

@@ -7,11 +7,11 @@
 
 use std::net::SocketAddr;
 
-use a2uav_common::connection::FrameReader;
+use a2uav_common::wire::connection::FrameReader;
 use std::sync::Arc;
 
-use a2uav_common::quic::{OnRefused, QuicFrame, Routes, receive};
-use a2uav_common::uav_to_edge::{Limits, peek_route};
+use a2uav_common::wire::quic::{OnRefused, QuicFrame, Routes, receive};
+use a2uav_common::wire::uav_to_edge::{Limits, peek_route};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
@@ -48,7 +48,7 @@ pub async fn accept(
 }
 
 /// Accepts QUIC children until `stop` is raised: each authenticated UAV's
-/// streams become frames for the uplink (see [`a2uav_common::quic::receive`]).
+/// streams become frames for the uplink (see [`a2uav_common::wire::quic::receive`]).
 pub async fn accept_quic(
     endpoint: quinn::Endpoint,
     tx: mpsc::Sender<QueuedTask>,

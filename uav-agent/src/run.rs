@@ -10,10 +10,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use a2uav_common::config::load_toml;
-use a2uav_common::fleet::{NextHop, Role};
-use a2uav_common::formation::PlanRole;
-use a2uav_common::labels::LabelMap;
-use a2uav_common::scenario::{ALL, Scenarios};
+use a2uav_common::planning::labels::LabelMap;
+use a2uav_common::planning::scenario::{ALL, Scenarios};
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use serde_json::json;
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
@@ -29,7 +28,7 @@ use crate::uplink::{self, UplinkConfig, Upstream};
 use crate::uplink_quic;
 use a2uav_common::events::emit;
 use a2uav_common::fleet::Transport;
-use a2uav_common::quic::Routes;
+use a2uav_common::wire::quic::Routes;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -92,11 +91,11 @@ fn scenario_of(cfg: &AgentConfig, target: Option<u32>) -> String {
 
 /// What an assignment watches: the scenario its tag names (a target added
 /// while the mission runs), else the mission file's scenario of the target.
-fn scenario_for(cfg: &AgentConfig, a: &a2uav_common::mission_items::Assignment) -> String {
+fn scenario_for(cfg: &AgentConfig, a: &a2uav_common::mav::mission_items::Assignment) -> String {
     let tagged = a.scenario_tag.and_then(|tag| {
         cfg.scenario_names
             .iter()
-            .find(|n| a2uav_common::mission_items::scenario_tag(n) == tag)
+            .find(|n| a2uav_common::mav::mission_items::scenario_tag(n) == tag)
     });
     match (tagged, a.scenario_tag) {
         (Some(n), _) => n.clone(),
@@ -150,7 +149,7 @@ async fn follow_plans(
             }
         }
         let w = match (a.role, a.level) {
-            (PlanRole::Watch, Some(level)) if on_station => Some(Watching {
+            (Role::Watch, Some(level)) if on_station => Some(Watching {
                 target_id: a.target.unwrap_or(0),
                 scenario: scenario_for(&cfg, &a),
                 level,

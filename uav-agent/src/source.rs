@@ -10,8 +10,8 @@
 
 use std::path::{Path, PathBuf};
 
-use a2uav_common::labels::{LabelMap, wnid_of_file_name};
-use a2uav_common::scenario::ClassFilter;
+use a2uav_common::planning::labels::{LabelMap, wnid_of_file_name};
+use a2uav_common::planning::scenario::ClassFilter;
 use image::RgbImage;
 use rand::Rng;
 use rand::SeedableRng;

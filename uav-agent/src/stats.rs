@@ -61,10 +61,10 @@ pub struct OriginStats {
 }
 
 /// The key of a next hop in [`OriginStats::sent_to`].
-pub fn hop_key(hop: a2uav_common::fleet::NextHop) -> String {
+pub fn hop_key(hop: a2uav_common::planning::vocabulary::NextHop) -> String {
     match hop {
-        a2uav_common::fleet::NextHop::Edge => "edge".into(),
-        a2uav_common::fleet::NextHop::Uav(id) => id.to_string(),
+        a2uav_common::planning::vocabulary::NextHop::Edge => "edge".into(),
+        a2uav_common::planning::vocabulary::NextHop::Uav(id) => id.to_string(),
     }
 }
 
@@ -162,7 +162,12 @@ impl StatsHandle {
     }
 
     /// A task of `origin`, `bytes` long, written to next hop `hop`.
-    pub fn sent_task(&self, origin: u32, hop: a2uav_common::fleet::NextHop, bytes: usize) {
+    pub fn sent_task(
+        &self,
+        origin: u32,
+        hop: a2uav_common::planning::vocabulary::NextHop,
+        bytes: usize,
+    ) {
         self.update(|s| {
             s.sent += 1;
             s.bytes_sent += bytes as u64;
@@ -219,9 +224,9 @@ mod tests {
     #[test]
     fn drops_and_sends_are_counted_per_origin_and_hop() {
         let h = StatsHandle::default();
-        h.sent_task(3, a2uav_common::fleet::NextHop::Uav(2), 100);
-        h.sent_task(3, a2uav_common::fleet::NextHop::Edge, 50);
-        h.sent_task(4, a2uav_common::fleet::NextHop::Edge, 10);
+        h.sent_task(3, a2uav_common::planning::vocabulary::NextHop::Uav(2), 100);
+        h.sent_task(3, a2uav_common::planning::vocabulary::NextHop::Edge, 50);
+        h.sent_task(4, a2uav_common::planning::vocabulary::NextHop::Edge, 10);
         h.drop_task(DropReason::Expired, Some(3));
         h.drop_task(DropReason::Shutdown, None);
         let s = h.snapshot();

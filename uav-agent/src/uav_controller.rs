@@ -30,10 +30,11 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use a2uav_common::geometry::Point;
-use a2uav_common::mission_items::{self, Assignment, Home, autopilot_items};
-use a2uav_common::mission_protocol::{MissionReceiver, Output, Peer};
-use a2uav_common::mission_upload::{MissionSender, SenderOutput};
+use a2uav_common::mav::mission_items::{self, Assignment, autopilot_items};
+use a2uav_common::mav::mission_protocol::{MissionReceiver, Output, Peer};
+use a2uav_common::mav::mission_upload::{MissionSender, SenderOutput};
+use a2uav_common::planning::geometry::Point;
+use a2uav_common::planning::vocabulary::Home;
 use mavlink::dialects::common::{
     BATTERY_STATUS_DATA, GLOBAL_POSITION_INT_DATA, MISSION_ITEM_INT_DATA,
     MISSION_ITEM_REACHED_DATA, MavBatteryFunction, MavBatteryType, MavMessage, MavMissionType,
@@ -137,7 +138,7 @@ pub struct UavController {
 }
 
 fn heartbeat() -> MavMessage {
-    a2uav_common::mavlink_link::heartbeat(MavType::MAV_TYPE_ONBOARD_CONTROLLER)
+    a2uav_common::mav::mavlink_link::heartbeat(MavType::MAV_TYPE_ONBOARD_CONTROLLER)
 }
 
 impl UavController {

@@ -9,8 +9,8 @@
 
 use std::time::Duration;
 
-use a2uav_common::deadline::on_time;
-use a2uav_common::fleet::NextHop;
+use a2uav_common::planning::deadline::on_time;
+use a2uav_common::planning::vocabulary::NextHop;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 use tokio::sync::{mpsc, watch};

@@ -14,9 +14,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use a2uav_common::clock::now_us;
-use a2uav_common::deadline::on_time;
-use a2uav_common::fleet::NextHop;
-use a2uav_common::quic::{FleetTls, Identity, RESET_EXPIRED, STOP_REFUSED};
+use a2uav_common::planning::deadline::on_time;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::wire::quic::{FleetTls, Identity, RESET_EXPIRED, STOP_REFUSED};
 use tokio::sync::{Semaphore, mpsc, watch};
 use tokio::task::JoinSet;
 use tokio::time::{Instant, sleep, sleep_until, timeout};

@@ -14,9 +14,9 @@ use a2uav_agent::uplink::{QueuedTask, UplinkConfig, Upstream};
 use a2uav_agent::uplink_quic;
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
-use a2uav_common::fleet::NextHop;
-use a2uav_common::quic::{FleetTls, Identity, OnRefused, Routes, certs, receive};
-use a2uav_common::uav_to_edge::{Limits, Task, TaskHeader, encode};
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::wire::quic::{FleetTls, Identity, OnRefused, Routes, certs, receive};
+use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode};
 use tokio::sync::{mpsc, watch};
 
 fn task(seq: u64) -> QueuedTask {
@@ -75,7 +75,7 @@ async fn run(peer: Peer) -> (a2uav_agent::stats::AgentStats, usize) {
     if peer == Peer::Stalls {
         // A stalled next hop: 4 KiB of credit per stream, never read, so no
         // 20 kB task can be acknowledged in full.
-        let mut t = a2uav_common::quic::transport_config();
+        let mut t = a2uav_common::wire::quic::transport_config();
         t.stream_receive_window(4096u32.into());
         sc.transport_config(std::sync::Arc::new(t));
     }

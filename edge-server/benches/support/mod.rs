@@ -1,6 +1,6 @@
 //! What the planner benches share: the measured Q table they plan with.
 
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::qtable::QTable;
 
 /// The Q table named on the command line (default `out/q/lite0.json` from
 /// `a2uav-edge analyze`). Without it the bench stops and says how to make

@@ -75,10 +75,11 @@ pub(crate) enum QCommand {
     },
 }
 
-pub(crate) fn read_table(p: &PathBuf) -> anyhow::Result<a2uav_common::qtable::QTable> {
+pub(crate) fn read_table(p: &PathBuf) -> anyhow::Result<a2uav_common::planning::qtable::QTable> {
     let text =
         std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-    a2uav_common::qtable::QTable::from_json(&text).with_context(|| format!("{}", p.display()))
+    a2uav_common::planning::qtable::QTable::from_json(&text)
+        .with_context(|| format!("{}", p.display()))
 }
 
 pub(crate) fn analyze(a: AnalyzeArgs) -> anyhow::Result<()> {
@@ -88,7 +89,7 @@ pub(crate) fn analyze(a: AnalyzeArgs) -> anyhow::Result<()> {
             .num_threads(t)
             .build_global()?;
     }
-    let scenarios: a2uav_common::scenario::Scenarios =
+    let scenarios: a2uav_common::planning::scenario::Scenarios =
         a2uav_common::config::load_toml(&a.scenarios)?;
     let levels = parse_levels(&a.levels).map_err(|e| anyhow::anyhow!("--levels: {e}"))?;
     let model = a.model.unwrap_or_else(default_model);

@@ -27,7 +27,7 @@ pub(crate) enum CertsCommand {
 }
 
 pub(crate) fn certs_command(c: CertsCommand) -> anyhow::Result<()> {
-    use a2uav_common::quic::{Identity, certs};
+    use a2uav_common::wire::quic::{Identity, certs};
     let written = match c {
         CertsCommand::Init { dir, days } => {
             anyhow::ensure!(days > 0, "--days: expected a positive number of days");

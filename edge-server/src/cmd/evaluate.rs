@@ -416,12 +416,13 @@ fn publish(
 /// `evaluate --sweep g`: a relay fails; no repair vs local repair vs full re-plan.
 fn failure_command(
     a: &EvalArgs,
-    q: &a2uav_common::qtable::QTable,
+    q: &a2uav_common::planning::qtable::QTable,
     ns3: PathBuf,
 ) -> anyhow::Result<()> {
     use a2uav_edge::failure_sweep::{self as g, Response};
     use rayon::prelude::*;
-    g::check_tasks(a.tasks, a2uav_common::mission::defaults::FPS).map_err(anyhow::Error::msg)?;
+    g::check_tasks(a.tasks, a2uav_common::planning::mission::defaults::FPS)
+        .map_err(anyhow::Error::msg)?;
     anyhow::ensure!(
         a.tcp == "per-hop",
         "--tcp {}: sweep g needs per-hop (the agents' transport: a relay holds whole tasks)",

@@ -86,9 +86,10 @@ pub(crate) fn plan_check(
     qtable: &PathBuf,
     allow_declared_overload: bool,
 ) -> anyhow::Result<bool> {
-    use a2uav_common::formation::{Formation, OverloadPolicy};
+    use a2uav_common::planning::formation::{Formation, OverloadPolicy};
     let q = read_table(qtable)?;
-    let m: a2uav_common::mission::Mission = a2uav_common::config::load_toml_or_json(mission)?;
+    let m: a2uav_common::planning::mission::Mission =
+        a2uav_common::config::load_toml_or_json(mission)?;
     let text = std::fs::read_to_string(plan)
         .with_context(|| format!("{}: cannot read", plan.display()))?;
     let f: Formation =
@@ -119,8 +120,8 @@ pub(crate) fn plan_check(
 
 pub(crate) fn parse_random(
     spec: &str,
-    q: &a2uav_common::qtable::QTable,
-) -> anyhow::Result<a2uav_common::mission::Mission> {
+    q: &a2uav_common::planning::qtable::QTable,
+) -> anyhow::Result<a2uav_common::planning::mission::Mission> {
     let (mut seed, mut uavs, mut targets, mut scenario) = (1u64, 20usize, 4usize, None::<String>);
     for kv in spec.split(',').filter(|s| !s.is_empty()) {
         let (k, v) = kv
@@ -156,20 +157,21 @@ pub(crate) fn parse_random(
             }
         }
     };
-    Ok(a2uav_common::mission::Mission::random(
+    Ok(a2uav_common::planning::mission::Mission::random(
         seed, uavs, targets, &names,
     ))
 }
 
 /// Writes `DIR/PLANNER-uav-ID.plan` for every active UAV of `f`.
 pub(crate) fn write_qgc(
-    f: &a2uav_common::formation::Formation,
+    f: &a2uav_common::planning::formation::Formation,
     dir: &std::path::Path,
     home: &str,
     altitude: f32,
 ) -> anyhow::Result<()> {
-    use a2uav_common::formation::PlanRole;
-    use a2uav_common::mission_items::{Home, encode};
+    use a2uav_common::mav::mission_items::encode;
+    use a2uav_common::planning::vocabulary::Home;
+    use a2uav_common::planning::vocabulary::Role;
     let (lat, lon) = home
         .split_once(',')
         .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)))
@@ -180,10 +182,10 @@ pub(crate) fn write_qgc(
         lon_deg: lon,
     };
     std::fs::create_dir_all(dir).with_context(|| format!("{}", dir.display()))?;
-    for u in f.uavs.iter().filter(|u| u.role != PlanRole::Idle) {
+    for u in f.uavs.iter().filter(|u| u.role != Role::Idle) {
         let a = a2uav_edge::orchestrate::assignment_of(f, u, altitude);
         let sys = a2uav_edge::orchestrate::system_id(u).map_err(|e| anyhow::anyhow!(e))?;
-        let v = a2uav_common::qgc::plan_file(&encode(&a, home, (sys, 191)), home, 5.0);
+        let v = a2uav_common::mav::qgc::plan_file(&encode(&a, home, (sys, 191)), home, 5.0);
         let p = dir.join(format!("{}-uav-{}.plan", f.planner, u.id));
         std::fs::write(&p, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("{}", p.display()))?;
@@ -265,7 +267,7 @@ pub(crate) fn plan_command(a: PlanArgs) -> anyhow::Result<()> {
         let active = f.active_uavs().count();
         let sigma_links = f
             .active_uavs()
-            .filter(|u| u.next_hop == Some(a2uav_common::fleet::NextHop::Edge))
+            .filter(|u| u.next_hop == Some(a2uav_common::planning::vocabulary::NextHop::Edge))
             .count();
         println!(
             "{:<14} {:>4}/{:<3} {:>6} {:>7} {:>9.2} {:>11.1}% {:>10.2} {:>8}",

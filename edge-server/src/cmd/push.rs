@@ -26,7 +26,7 @@ pub(crate) fn push_command(a: PushArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.wait_fleet_s > 0.0, "--wait-fleet-s: expected seconds > 0");
     let text = std::fs::read_to_string(&a.plan)
         .with_context(|| format!("{}: cannot read", a.plan.display()))?;
-    let f: a2uav_common::formation::Formation =
+    let f: a2uav_common::planning::formation::Formation =
         serde_json::from_str(&text).with_context(|| format!("{}", a.plan.display()))?;
     let link = match &a.fleet {
         Some(p) => control_link(p, a.mavlink.as_deref())?,

@@ -76,7 +76,7 @@ pub(crate) fn serve_config(
 pub(crate) fn load_or_analyze(
     q: &PathBuf,
     dataset: Option<&PathBuf>,
-) -> anyhow::Result<a2uav_common::qtable::QTable> {
+) -> anyhow::Result<a2uav_common::planning::qtable::QTable> {
     if !q.exists() {
         let Some(ds) = dataset else {
             anyhow::bail!(
@@ -106,17 +106,17 @@ pub(crate) fn load_or_analyze(
 
 /// Where and how the edge speaks MAVLink, from the fleet file and flags.
 pub(crate) struct ControlLink {
-    pub(crate) endpoint: a2uav_common::mavlink_link::Endpoint,
-    pub(crate) home: a2uav_common::mission_items::Home,
+    pub(crate) endpoint: a2uav_common::mav::mavlink_link::Endpoint,
+    pub(crate) home: a2uav_common::planning::vocabulary::Home,
     pub(crate) altitude_m: f32,
-    pub(crate) key: Option<a2uav_common::mavlink_link::SigningKey>,
+    pub(crate) key: Option<a2uav_common::mav::mavlink_link::SigningKey>,
 }
 
 pub(crate) fn control_link(
     fleet_path: &std::path::Path,
     mavlink: Option<&str>,
 ) -> anyhow::Result<ControlLink> {
-    use a2uav_common::mavlink_link::{Endpoint, SigningKey};
+    use a2uav_common::mav::mavlink_link::{Endpoint, SigningKey};
     let fleet: a2uav_common::fleet::Fleet = a2uav_common::config::load_toml(fleet_path)?;
     let section = fleet.mavlink.clone();
     let endpoint: Endpoint = match (mavlink, &section) {

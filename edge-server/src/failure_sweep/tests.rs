@@ -11,10 +11,7 @@ fn plan(m: &Mission) -> Formation {
 }
 
 fn watcher(f: &Formation) -> u32 {
-    f.active_uavs()
-        .find(|u| u.role == PlanRole::Watch)
-        .unwrap()
-        .id
+    f.active_uavs().find(|u| u.role == Role::Watch).unwrap().id
 }
 
 #[test]
@@ -27,7 +24,7 @@ fn the_relay_with_the_most_watchers_behind_it_fails() {
     // Both relays carry the one watcher: the tie goes to the lower id.
     let relays: Vec<u32> = f
         .active_uavs()
-        .filter(|u| u.role == PlanRole::Relay)
+        .filter(|u| u.role == Role::Relay)
         .map(|u| u.id)
         .collect();
     assert_eq!(relays.len(), 2, "{:?}", f.uavs);
@@ -51,7 +48,7 @@ fn the_local_repair_flies_one_idle_uav_in_and_only_reroutes_the_orphan() {
     assert_eq!(rec.moving.len(), 1, "{rec:?}");
     let by = rec.moving[0];
     let from = f.uavs.iter().find(|u| u.id == by).unwrap();
-    assert_eq!(from.role, PlanRole::Idle);
+    assert_eq!(from.role, Role::Idle);
     // The orphan's child link changes, it does not move: it keeps streaming.
     assert!(rec.changed.contains(&by));
     assert!(!rec.moving.contains(&orphans[0]));

@@ -5,12 +5,12 @@
 
 use std::collections::BTreeSet;
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::PlanRole;
-use a2uav_common::geometry::Point;
-use a2uav_common::mavlink_link::heartbeat;
-use a2uav_common::mission_items::{Assignment, encode};
-use a2uav_common::mission_protocol::{MissionReceiver, Output};
+use a2uav_common::mav::mavlink_link::heartbeat;
+use a2uav_common::mav::mission_items::{Assignment, encode};
+use a2uav_common::mav::mission_protocol::{MissionReceiver, Output};
+use a2uav_common::planning::geometry::Point;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use mavlink::dialects::common::{MavMissionResult, MavType, TIMESYNC_DATA};
 
 use super::*;
@@ -388,7 +388,7 @@ fn assignment(uav: u8, batch: u64) -> Vec<MISSION_ITEM_INT_DATA> {
     let a = Assignment {
         position: Point::new(f64::from(uav) * 10.0, 20.0 + 5.0 * batch as f64),
         altitude_m: 10.0,
-        role: PlanRole::Relay,
+        role: Role::Relay,
         target: None,
         level: None,
         next_hop: NextHop::Edge,

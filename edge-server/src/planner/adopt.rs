@@ -1,7 +1,7 @@
 //! The formation a fleet is flying, rebuilt from its UAVs' assignments.
 //!
 //! A restarted edge downloads each UAV's mission (the MAVLink mission
-//! protocol's download, `a2uav_common::mission_download`) and decodes it
+//! protocol's download, `a2uav_common::mav::mission_download`) and decodes it
 //! to an [`Assignment`]: position, role, target, level and next hop. This
 //! module turns those back into a [`Formation`] over the mission (its
 //! tree, and the predictions Alg. 2's accounting gives that tree at the
@@ -13,11 +13,12 @@
 
 use std::collections::BTreeMap;
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{Formation, PlanRole, UavPlan};
-use a2uav_common::mission::Mission;
-use a2uav_common::mission_items::Assignment;
-use a2uav_common::qtable::QTable;
+use a2uav_common::mav::mission_items::Assignment;
+use a2uav_common::planning::formation::{Formation, UavPlan};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 
 use super::compression::{Levels, compression};
 use super::layout::{Layout, Node};
@@ -57,8 +58,8 @@ pub fn adopted(
                 return Err(AdoptError::UnknownTarget { uav: id, target: t });
             }
         }
-        let idle = a.role == PlanRole::Idle;
-        if a.role == PlanRole::Watch && (a.target.is_none() || a.level.is_none()) {
+        let idle = a.role == Role::Idle;
+        if a.role == Role::Watch && (a.target.is_none() || a.level.is_none()) {
             return Err(AdoptError::IncompleteWatcher { uav: id });
         }
         uavs.push(UavPlan {
@@ -72,7 +73,7 @@ pub fn adopted(
         });
     }
     // The tree: one node per active UAV, parents by next hop.
-    let active: Vec<&UavPlan> = uavs.iter().filter(|u| u.role != PlanRole::Idle).collect();
+    let active: Vec<&UavPlan> = uavs.iter().filter(|u| u.role != Role::Idle).collect();
     let node_of: BTreeMap<u32, usize> = active.iter().enumerate().map(|(i, u)| (u.id, i)).collect();
     let mut layout = Layout::default();
     let mut levels = BTreeMap::new();
@@ -86,7 +87,7 @@ pub fn adopted(
             _ => None,
         };
         let watch = match (u.role, u.target) {
-            (PlanRole::Watch, Some(t)) => m.targets.iter().position(|x| x.id == t),
+            (Role::Watch, Some(t)) => m.targets.iter().position(|x| x.id == t),
             _ => None,
         };
         if let (Some(t), Some(l)) = (watch, u.level) {
@@ -162,16 +163,11 @@ mod tests {
         let relay = f
             .uavs
             .iter()
-            .find(|u| u.role == PlanRole::Relay)
+            .find(|u| u.role == Role::Relay)
             .expect("the chain mission has a relay")
             .id;
-        let watcher = f
-            .uavs
-            .iter()
-            .find(|u| u.role == PlanRole::Watch)
-            .unwrap()
-            .id;
-        let idle = f.uavs.iter().find(|u| u.role == PlanRole::Idle).unwrap().id;
+        let watcher = f.uavs.iter().find(|u| u.role == Role::Watch).unwrap().id;
+        let idle = f.uavs.iter().find(|u| u.role == Role::Idle).unwrap().id;
 
         let mut a = good.clone();
         a.insert(77, good[&relay].clone());

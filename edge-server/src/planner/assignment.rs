@@ -2,9 +2,10 @@
 //! (Kuhn–Munkres) under the energy constraint δ_u + |p_σ − p̂_u|·β_u ≤ φ_u
 //! with δ_u = l_u·β_u + α_u·Λ (l_u: distance flown out, Λ: mission time).
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{PlanRole, UavPlan, energy_needed};
-use a2uav_common::mission::Mission;
+use a2uav_common::planning::formation::{UavPlan, energy_needed};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use pathfinding::prelude::{Matrix, kuhn_munkres};
 
 use super::PlanError;
@@ -36,7 +37,8 @@ pub fn assign(
             if energy_needed(m, spec, to) > spec.energy_j {
                 -INFEASIBLE
             } else {
-                -((a2uav_common::geometry::Point::new(spec.x, spec.y).dist(to) * 1000.0) as i64)
+                -((a2uav_common::planning::geometry::Point::new(spec.x, spec.y).dist(to) * 1000.0)
+                    as i64)
             }
         });
         let (_, cols) = kuhn_munkres(&weights);
@@ -61,7 +63,7 @@ pub fn assign(
                 id: spec.id,
                 x: spec.x,
                 y: spec.y,
-                role: PlanRole::Idle,
+                role: Role::Idle,
                 target: None,
                 next_hop: None,
                 level: None,
@@ -74,9 +76,9 @@ pub fn assign(
                     x: n.pos.x,
                     y: n.pos.y,
                     role: if n.watch.is_some() {
-                        PlanRole::Watch
+                        Role::Watch
                     } else {
-                        PlanRole::Relay
+                        Role::Relay
                     },
                     target: n.watch.map(|t| m.targets[t].id),
                     next_hop: Some(

@@ -22,9 +22,9 @@
 //! Neither chooses, so both compare loads with the whole residual.
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::formation::TargetPrediction;
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::{QEntry, QTable};
+use a2uav_common::planning::formation::TargetPrediction;
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::{QEntry, QTable};
 
 use super::PlanError;
 use super::layout::Layout;

@@ -47,9 +47,9 @@
 //!
 //! The variant this project started with lives in [`super::greedy_archive`].
 
-use a2uav_common::geometry::Point;
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::geometry::Point;
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
 
 use super::PlanError;
 use super::compression::{Compressed, Levels, compression};
@@ -224,8 +224,8 @@ pub fn greedy(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use a2uav_common::geometry::Point;
-    use a2uav_common::mission::{LinkModel, Mission, TargetSpec};
+    use a2uav_common::planning::geometry::Point;
+    use a2uav_common::planning::mission::{LinkModel, Mission, TargetSpec};
 
     /// σ at (100, 0), UAVs starting there, `maritime` targets at offsets
     /// from σ, 1 fps, links of 250 kB/s: one target at level 1 (164 kB)

@@ -28,8 +28,8 @@
 //! returned: covering one more target can cost the others more accuracy
 //! than it brings.
 
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
 
 use super::PlanError;
 use super::compression::{Levels, compression};

@@ -3,7 +3,7 @@
 //! Planners build a [`Layout`]; [`crate::planner::assignment`] then picks
 //! which UAV flies to which node.
 
-use a2uav_common::geometry::{Point, chain, relays_for};
+use a2uav_common::planning::geometry::{Point, chain, relays_for};
 
 /// One position of the formation.
 #[derive(Clone, Debug, PartialEq)]

@@ -59,10 +59,10 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::formation::energy_needed;
-use a2uav_common::geometry::{Point, fermat_point};
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::formation::energy_needed;
+use a2uav_common::planning::geometry::{Point, fermat_point};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
 use highs::{Col, HighsModelStatus, RowProblem, Sense};
 
 use super::PlanError;

@@ -27,9 +27,9 @@ pub mod tst;
 use std::time::Instant;
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::formation::{Formation, TargetOut, TargetPrediction};
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::formation::{Formation, TargetOut, TargetPrediction};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
 
 /// Which planner.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -154,7 +154,7 @@ pub fn plan_with(
 pub(crate) fn formation_of(
     planner: &str,
     m: &Mission,
-    uavs: Vec<a2uav_common::formation::UavPlan>,
+    uavs: Vec<a2uav_common::planning::formation::UavPlan>,
     compressed: &[compression::Compressed],
 ) -> Formation {
     let predictions: Vec<TargetPrediction> = m

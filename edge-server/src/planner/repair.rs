@@ -17,10 +17,11 @@
 //! way only the UAVs whose assignment changed are pushed
 //! ([`Repair::changed`]); everyone else keeps streaming on their route.
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::{Formation, PlanRole, UavPlan, energy_needed};
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::QTable;
+use a2uav_common::planning::formation::{Formation, UavPlan, energy_needed};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::QTable;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use serde::Serialize;
 
 use super::{PlanError, PlannerKind, milp::MilpOptions, plan_with};
@@ -86,7 +87,7 @@ pub fn local_repair(
     let holes: Vec<UavPlan> = f
         .uavs
         .iter()
-        .filter(|u| !alive(u.id) && u.role != PlanRole::Idle)
+        .filter(|u| !alive(u.id) && u.role != Role::Idle)
         .cloned()
         .collect();
     f.uavs.retain(|u| alive(u.id));
@@ -95,10 +96,10 @@ pub fn local_repair(
         let (by, _) = f
             .uavs
             .iter()
-            .filter(|u| u.role == PlanRole::Idle)
+            .filter(|u| u.role == Role::Idle)
             .filter_map(|u| {
                 let spec = survivors.uavs.iter().find(|s| s.id == u.id)?;
-                let from = a2uav_common::geometry::Point::new(spec.x, spec.y);
+                let from = a2uav_common::planning::geometry::Point::new(spec.x, spec.y);
                 (energy_needed(survivors, spec, hole.pos()) <= spec.energy_j)
                     .then(|| (u.id, hole.pos().dist(from)))
             })
@@ -134,7 +135,7 @@ pub fn changed(old: &Formation, new: &Formation) -> Vec<u32> {
         .filter(|n| {
             old.uavs.iter().find(|o| o.id == n.id).is_none_or(|o| {
                 // An idle UAV stays idle wherever it is: no push for that.
-                let both_idle = o.role == PlanRole::Idle && n.role == PlanRole::Idle;
+                let both_idle = o.role == Role::Idle && n.role == Role::Idle;
                 (o.role, o.target, o.level, o.next_hop) != (n.role, n.target, n.level, n.next_hop)
                     || (!both_idle && o.pos().dist(n.pos()) > 1e-6)
             })
@@ -221,8 +222,8 @@ pub fn repair(
 pub(crate) mod tests {
     use super::*;
     use crate::planner::tests::test_q;
-    use a2uav_common::geometry::Point;
-    use a2uav_common::mission::{LinkModel, TargetSpec};
+    use a2uav_common::planning::geometry::Point;
+    use a2uav_common::planning::mission::{LinkModel, TargetSpec};
 
     /// σ at (100, 0); one target 40 m north: σ ← relay ← relay ← watcher,
     /// plus idle UAVs at σ (also the failure sweep's test mission).
@@ -268,7 +269,7 @@ pub(crate) mod tests {
         // The relay next to the watcher.
         let watcher = f
             .active_uavs()
-            .find(|u| u.role == PlanRole::Watch)
+            .find(|u| u.role == Role::Watch)
             .unwrap()
             .clone();
         let Some(NextHop::Uav(relay)) = watcher.next_hop else {
@@ -282,12 +283,7 @@ pub(crate) mod tests {
         let new = r.formation.uavs.iter().find(|u| u.id == by).unwrap();
         assert_eq!(
             (new.x, new.y, new.role, new.next_hop),
-            (
-                lost_plan.x,
-                lost_plan.y,
-                PlanRole::Relay,
-                lost_plan.next_hop
-            )
+            (lost_plan.x, lost_plan.y, Role::Relay, lost_plan.next_hop)
         );
         let child = r
             .formation
@@ -323,7 +319,7 @@ pub(crate) mod tests {
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
         let chain: Vec<&UavPlan> = f.active_uavs().collect();
         assert_eq!(chain.len(), 4, "{:?}", f.uavs);
-        let watcher = chain.iter().find(|u| u.role == PlanRole::Watch).unwrap();
+        let watcher = chain.iter().find(|u| u.role == Role::Watch).unwrap();
         let Some(NextHop::Uav(a)) = watcher.next_hop else {
             panic!()
         };
@@ -348,12 +344,8 @@ pub(crate) mod tests {
         let q = test_q();
         let m = mission(4);
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
-        let relay = f
-            .active_uavs()
-            .find(|u| u.role == PlanRole::Relay)
-            .unwrap()
-            .id;
-        let idle = f.uavs.iter().find(|u| u.role == PlanRole::Idle).unwrap().id;
+        let relay = f.active_uavs().find(|u| u.role == Role::Relay).unwrap().id;
+        let idle = f.uavs.iter().find(|u| u.role == Role::Idle).unwrap().id;
         // The idle UAV is gone too (not among the survivors): no replacement.
         let survivors = without(&at_stations(&f, &m), &[relay, idle]);
         assert!(local_repair(&f, &survivors, &[relay]).is_none());
@@ -372,11 +364,7 @@ pub(crate) mod tests {
         let q = test_q();
         let m = mission(3);
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
-        let relay = f
-            .active_uavs()
-            .find(|u| u.role == PlanRole::Relay)
-            .unwrap()
-            .id;
+        let relay = f.active_uavs().find(|u| u.role == Role::Relay).unwrap().id;
         let survivors = without(&at_stations(&f, &m), &[relay]);
         assert!(local_repair(&f, &survivors, &[relay]).is_none());
         let r = repair(&f, &survivors, &q, &[relay], &RepairOptions::default()).unwrap();
@@ -402,7 +390,7 @@ pub(crate) mod tests {
             .map(|e| &e.level)
             .unwrap();
         for u in &mut f.uavs {
-            if u.role == PlanRole::Watch {
+            if u.role == Role::Watch {
                 u.level = Some(worst);
             }
         }
@@ -416,11 +404,7 @@ pub(crate) mod tests {
                 .accuracy
         };
         f.expected_accomplished_per_s = m.fps * acc(worst);
-        let relay = f
-            .active_uavs()
-            .find(|u| u.role == PlanRole::Relay)
-            .unwrap()
-            .id;
+        let relay = f.active_uavs().find(|u| u.role == Role::Relay).unwrap().id;
         let survivors = without(&at_stations(&f, &m), &[relay]);
         let strict = RepairOptions {
             margin: 0.0,
@@ -448,18 +432,10 @@ pub(crate) mod tests {
         let m = mission(5);
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
         let mut g = f.clone();
-        let idle = g
-            .uavs
-            .iter_mut()
-            .find(|u| u.role == PlanRole::Idle)
-            .unwrap();
+        let idle = g.uavs.iter_mut().find(|u| u.role == Role::Idle).unwrap();
         idle.x += 3.0;
         assert!(changed(&f, &g).is_empty());
-        let relay = g
-            .uavs
-            .iter_mut()
-            .find(|u| u.role == PlanRole::Relay)
-            .unwrap();
+        let relay = g.uavs.iter_mut().find(|u| u.role == Role::Relay).unwrap();
         relay.x += 3.0;
         let id = relay.id;
         assert_eq!(changed(&f, &g), vec![id]);
@@ -470,7 +446,7 @@ pub(crate) mod tests {
         let q = test_q();
         let m = mission(5);
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
-        let idle = f.uavs.iter().find(|u| u.role == PlanRole::Idle).unwrap().id;
+        let idle = f.uavs.iter().find(|u| u.role == Role::Idle).unwrap().id;
         let survivors = without(&at_stations(&f, &m), &[idle]);
         let r = repair(&f, &survivors, &q, &[idle], &RepairOptions::default()).unwrap();
         assert_eq!(r.kind, RepairKind::Local);
@@ -538,7 +514,7 @@ mod remaining_tests {
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
         let watcher = f
             .active_uavs()
-            .find(|u| u.role == PlanRole::Watch)
+            .find(|u| u.role == Role::Watch)
             .unwrap()
             .clone();
         let Some(NextHop::Uav(relay)) = watcher.next_hop else {
@@ -548,7 +524,7 @@ mod remaining_tests {
         let idle: Vec<u32> = f
             .uavs
             .iter()
-            .filter(|u| u.role == PlanRole::Idle)
+            .filter(|u| u.role == Role::Idle)
             .map(|u| u.id)
             .collect();
         assert_eq!(idle.len(), 2, "{f:?}");

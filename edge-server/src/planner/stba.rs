@@ -10,8 +10,8 @@
 //! (Dijkstra with node and edge weights) to an uncovered target is added
 //! while the fleet allows; a path through another target covers it too.
 
-use a2uav_common::geometry::{Point, chain, fermat_point, relays_for};
-use a2uav_common::mission::Mission;
+use a2uav_common::planning::geometry::{Point, chain, fermat_point, relays_for};
+use a2uav_common::planning::mission::Mission;
 
 use super::layout::{Layout, Node};
 

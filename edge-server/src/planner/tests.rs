@@ -5,9 +5,9 @@
 use std::collections::BTreeMap;
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::formation::PlanRole;
-use a2uav_common::mission::Mission;
-use a2uav_common::qtable::{QEntry, QTABLE_VERSION, QTable, ScenarioProfile};
+use a2uav_common::planning::mission::Mission;
+use a2uav_common::planning::qtable::{QEntry, QTABLE_VERSION, QTable, ScenarioProfile};
+use a2uav_common::planning::vocabulary::Role;
 use proptest::prelude::*;
 
 use super::*;
@@ -72,7 +72,7 @@ fn nearby_targets_are_all_covered_by_greedy() {
     let q = test_q();
     let mut m = Mission::random(1, 20, 3, &scen());
     // Three targets within 40 m of σ and fast links: covering all pays.
-    m.link = a2uav_common::mission::LinkModel::Constant { bytes_per_s: 50e6 };
+    m.link = a2uav_common::planning::mission::LinkModel::Constant { bytes_per_s: 50e6 };
     for (t, (x, y)) in m
         .targets
         .iter_mut()
@@ -89,7 +89,7 @@ fn nearby_targets_are_all_covered_by_greedy() {
         f.predictions
     );
     assert!(f.expected_accomplished_per_s > 0.0);
-    let watchers = f.uavs.iter().filter(|u| u.role == PlanRole::Watch).count();
+    let watchers = f.uavs.iter().filter(|u| u.role == Role::Watch).count();
     assert_eq!(watchers, 3);
 }
 
@@ -103,7 +103,7 @@ fn stba_uses_its_fixed_level() {
         (PlannerKind::StbaL, 100),
     ] {
         let f = plan(kind, &m, &q).unwrap();
-        for u in f.uavs.iter().filter(|u| u.role == PlanRole::Watch) {
+        for u in f.uavs.iter().filter(|u| u.role == Role::Watch) {
             assert_eq!(u.level.map(CompressionLevel::get), Some(level), "{kind:?}");
         }
     }
@@ -116,7 +116,7 @@ fn tight_links_force_compression() {
     m.targets[0].x = 250.0;
     m.targets[0].y = 30.0;
     // 24 fps × 164 kB does not fit 1 MB/s; Greedy must compress to fit.
-    m.link = a2uav_common::mission::LinkModel::Constant { bytes_per_s: 1.0e6 };
+    m.link = a2uav_common::planning::mission::LinkModel::Constant { bytes_per_s: 1.0e6 };
     let f = plan(PlannerKind::Greedy, &m, &q).unwrap();
     f.validate(&m, &q).unwrap();
     let p = &f.predictions[0];
@@ -161,7 +161,7 @@ proptest! {
         for kind in PlannerKind::all() {
             let f = plan(kind, &m, &q).unwrap();
             prop_assert!(f.validate(&m, &q).is_ok(), "{:?}: {:?}", kind, f.validate(&m, &q));
-            let active = f.uavs.iter().filter(|u| u.role != PlanRole::Idle).count();
+            let active = f.uavs.iter().filter(|u| u.role != Role::Idle).count();
             prop_assert!(active <= uavs);
         }
     }
@@ -171,7 +171,7 @@ proptest! {
 fn small_mission(seed: u64, uavs: usize) -> Mission {
     let mut m = Mission::random(seed, uavs, 4, &scen());
     m.area = [100.0, 100.0];
-    m.edge = a2uav_common::geometry::Point::new(50.0, 0.0);
+    m.edge = a2uav_common::planning::geometry::Point::new(50.0, 0.0);
     for (i, t) in m.targets.iter_mut().enumerate() {
         t.x = 20.0 + 20.0 * i as f64;
         t.y = 25.0 + 15.0 * ((seed as usize + i) % 3) as f64;

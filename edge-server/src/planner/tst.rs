@@ -15,7 +15,7 @@
 //! 3. **Steinerize edges**: each MST edge of length d gets ⌈d / r⌉ − 1
 //!    equally spaced relays.
 
-use a2uav_common::geometry::{Point, chain, fermat_point, relays_for};
+use a2uav_common::planning::geometry::{Point, chain, fermat_point, relays_for};
 
 /// The result: every point (terminals first, in input order, then relays)
 /// and the undirected tree edges between them.

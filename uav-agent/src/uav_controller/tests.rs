@@ -2,10 +2,10 @@
 //! [`MissionSender`] and (for the autopilot path) a [`MissionReceiver`]
 //! standing in for PX4's mission manager. No sockets, no sleeps.
 
-use a2uav_common::fleet::NextHop;
-use a2uav_common::formation::PlanRole;
-use a2uav_common::mission_items::encode;
-use a2uav_common::mission_upload::UploadError;
+use a2uav_common::mav::mission_items::encode;
+use a2uav_common::mav::mission_upload::UploadError;
+use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::vocabulary::Role;
 use mavlink::dialects::common::{MavMissionResult, TIMESYNC_DATA};
 
 use super::*;
@@ -115,9 +115,9 @@ fn assignment(x: f64, level: u8) -> Assignment {
     Assignment {
         position: Point::new(x, 0.0),
         altitude_m: 10.0,
-        role: PlanRole::Watch,
+        role: Role::Watch,
         target: Some(1),
-        level: a2uav_common::level::CompressionLevel::new(u32::from(level)).ok(),
+        level: a2uav_common::planning::level::CompressionLevel::new(u32::from(level)).ok(),
         next_hop: NextHop::Edge,
         scenario_tag: None,
     }

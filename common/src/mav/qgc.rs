@@ -8,7 +8,7 @@
 use mavlink::dialects::common::MISSION_ITEM_INT_DATA;
 use serde_json::{Value, json};
 
-use crate::mission_items::Home;
+use crate::planning::vocabulary::Home;
 
 /// The `.plan` JSON for `items`, with σ (`home`) as the planned home.
 pub fn plan_file(items: &[MISSION_ITEM_INT_DATA], home: Home, cruise_speed: f64) -> Value {
@@ -60,10 +60,10 @@ pub fn plan_file(items: &[MISSION_ITEM_INT_DATA], home: Home, cruise_speed: f64)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fleet::NextHop;
-    use crate::formation::PlanRole;
-    use crate::geometry::Point;
-    use crate::mission_items::{Assignment, encode};
+    use crate::mav::mission_items::{Assignment, encode};
+    use crate::planning::geometry::Point;
+    use crate::planning::vocabulary::NextHop;
+    use crate::planning::vocabulary::Role;
 
     #[test]
     fn plan_file_has_the_qgc_shape() {
@@ -74,7 +74,7 @@ mod tests {
         let a = Assignment {
             position: Point::new(100.0, 50.0),
             altitude_m: 20.0,
-            role: PlanRole::Watch,
+            role: Role::Watch,
             target: Some(3),
             level: crate::CompressionLevel::new(12).ok(),
             next_hop: NextHop::Uav(2),

@@ -22,56 +22,16 @@ use mavlink::dialects::common::{
     MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMissionResult, MavMissionType,
 };
 
-use crate::fleet::NextHop;
-use crate::formation::PlanRole;
-use crate::geometry::Point;
-use crate::level::CompressionLevel;
-
-const EARTH_RADIUS_M: f64 = 6_371_000.0;
-
-/// The geodetic origin of the mission's local frame (x east, y north).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Home {
-    pub lat_deg: f64,
-    pub lon_deg: f64,
-}
-
-impl Default for Home {
-    /// [`crate::fleet::DEFAULT_HOME`].
-    fn default() -> Self {
-        Self {
-            lat_deg: crate::fleet::DEFAULT_HOME[0],
-            lon_deg: crate::fleet::DEFAULT_HOME[1],
-        }
-    }
-}
-
-impl Home {
-    /// Local metres → (lat·10⁷, lon·10⁷).
-    pub fn to_global(self, p: Point) -> (i32, i32) {
-        let lat = self.lat_deg + (p.y / EARTH_RADIUS_M).to_degrees();
-        let lon =
-            self.lon_deg + (p.x / (EARTH_RADIUS_M * self.lat_deg.to_radians().cos())).to_degrees();
-        ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
-    }
-
-    /// (lat·10⁷, lon·10⁷) → local metres.
-    pub fn to_local(self, lat_e7: i32, lon_e7: i32) -> Point {
-        let lat = f64::from(lat_e7) / 1e7;
-        let lon = f64::from(lon_e7) / 1e7;
-        Point::new(
-            (lon - self.lon_deg).to_radians() * EARTH_RADIUS_M * self.lat_deg.to_radians().cos(),
-            (lat - self.lat_deg).to_radians() * EARTH_RADIUS_M,
-        )
-    }
-}
+use crate::planning::geometry::Point;
+use crate::planning::level::CompressionLevel;
+use crate::planning::vocabulary::{Home, NextHop, Role};
 
 /// What one UAV is told to do.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Assignment {
     pub position: Point,
     pub altitude_m: f32,
-    pub role: PlanRole,
+    pub role: Role,
     pub target: Option<u32>,
     pub level: Option<CompressionLevel>,
     pub next_hop: NextHop,
@@ -105,11 +65,11 @@ pub enum MissionDecodeError {
     BadParam(String),
 }
 
-fn role_code(r: PlanRole) -> f32 {
+fn role_code(r: Role) -> f32 {
     match r {
-        PlanRole::Idle => 0.0,
-        PlanRole::Watch => 1.0,
-        PlanRole::Relay => 2.0,
+        Role::Idle => 0.0,
+        Role::Watch => 1.0,
+        Role::Relay => 2.0,
     }
 }
 
@@ -209,9 +169,9 @@ pub fn decode(
         .find(|i| i.command == MavCmd::MAV_CMD_USER_1)
         .ok_or(MissionDecodeError::NoAssignment)?;
     let role = match whole(user.param1, "param1 (role)", 0.0, 2.0)? {
-        1 => PlanRole::Watch,
-        2 => PlanRole::Relay,
-        _ => PlanRole::Idle,
+        1 => Role::Watch,
+        2 => Role::Relay,
+        _ => Role::Idle,
     };
     let target = (user.param2 >= 0.0)
         .then(|| whole(user.param2, "param2 (target)", 0.0, 16_777_216.0))
@@ -226,7 +186,7 @@ pub fn decode(
         0 => NextHop::Edge,
         id => NextHop::Uav(id),
     };
-    if role == PlanRole::Watch && (target.is_none() || level.is_none()) {
+    if role == Role::Watch && (target.is_none() || level.is_none()) {
         return Err(MissionDecodeError::BadParam(
             "a watcher needs param2 (target) and param3 (level)".into(),
         ));
@@ -265,7 +225,7 @@ impl MissionDecodeError {
     }
 }
 
-/// A [`crate::mission_protocol::Check`] for an agent: a mission (type
+/// A [`crate::mav::mission_protocol::Check`] for an agent: a mission (type
 /// MISSION) is accepted only if it decodes to an assignment; fences and
 /// rally points pass through.
 pub fn check(t: MavMissionType, items: &[MISSION_ITEM_INT_DATA]) -> Result<(), MavMissionResult> {
@@ -295,7 +255,7 @@ mod tests {
         Assignment {
             position: Point::new(123.4, 56.7),
             altitude_m: 20.0,
-            role: PlanRole::Watch,
+            role: Role::Watch,
             target: Some(7),
             level: CompressionLevel::new(35).ok(),
             next_hop: NextHop::Uav(4),
@@ -330,7 +290,7 @@ mod tests {
         );
         assert_eq!(
             (back.role, back.target, back.level, back.next_hop),
-            (PlanRole::Watch, Some(7), watcher().level, NextHop::Uav(4))
+            (Role::Watch, Some(7), watcher().level, NextHop::Uav(4))
         );
     }
 
@@ -380,7 +340,7 @@ mod tests {
             let a = Assignment {
                 position: Point::new(x, y),
                 altitude_m: 15.0,
-                role: if level == 0 { PlanRole::Relay } else { PlanRole::Watch },
+                role: if level == 0 { Role::Relay } else { Role::Watch },
                 target: (level > 0).then_some(level + 1000),
                 level: CompressionLevel::new(level).ok(),
                 next_hop: if hop == 0 { NextHop::Edge } else { NextHop::Uav(hop) },

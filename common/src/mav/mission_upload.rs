@@ -17,7 +17,7 @@ use mavlink::dialects::common::{
     MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavMessage, MavMissionResult, MavMissionType,
 };
 
-use crate::mission_protocol::{ITEM_TIMEOUT, Peer, RETRIES};
+use crate::mav::mission_protocol::{ITEM_TIMEOUT, Peer, RETRIES};
 
 /// How an upload ended.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -28,7 +28,7 @@ pub enum UploadError {
     Timeout,
 }
 
-/// What the caller must do (see [`crate::mission_protocol::Output`] on size).
+/// What the caller must do (see [`crate::mav::mission_protocol::Output`] on size).
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum SenderOutput {
@@ -181,8 +181,9 @@ impl MissionSender {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mission_items::{Assignment, Home, encode};
-    use crate::mission_protocol::{MissionReceiver, Output};
+    use crate::mav::mission_items::{Assignment, encode};
+    use crate::mav::mission_protocol::{MissionReceiver, Output};
+    use crate::planning::vocabulary::Home;
     use std::time::Duration;
 
     const EDGE: Peer = (250, 190);
@@ -190,12 +191,12 @@ mod tests {
 
     fn items() -> Vec<MISSION_ITEM_INT_DATA> {
         let a = Assignment {
-            position: crate::geometry::Point::new(40.0, 30.0),
+            position: crate::planning::geometry::Point::new(40.0, 30.0),
             altitude_m: 20.0,
-            role: crate::formation::PlanRole::Relay,
+            role: crate::planning::vocabulary::Role::Relay,
             target: None,
             level: None,
-            next_hop: crate::fleet::NextHop::Uav(1),
+            next_hop: crate::planning::vocabulary::NextHop::Uav(1),
             scenario_tag: None,
         };
         encode(

@@ -9,27 +9,18 @@ use std::collections::BTreeSet;
 
 use serde::{Deserialize, Serialize};
 
-use crate::fleet::NextHop;
-use crate::geometry::Point;
-use crate::level::CompressionLevel;
-use crate::mission::Mission;
-use crate::qtable::QTable;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PlanRole {
-    Watch,
-    Relay,
-    /// Not needed by this plan; stays at σ.
-    Idle,
-}
+use crate::planning::geometry::Point;
+use crate::planning::level::CompressionLevel;
+use crate::planning::mission::Mission;
+use crate::planning::qtable::QTable;
+use crate::planning::vocabulary::{NextHop, Role};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct UavPlan {
     pub id: u32,
     pub x: f64,
     pub y: f64,
-    pub role: PlanRole,
+    pub role: Role,
     pub target: Option<u32>,
     /// `None` for an idle UAV.
     pub next_hop: Option<NextHop>,
@@ -68,8 +59,8 @@ pub struct TargetOut {
     pub scenario: String,
 }
 
-impl From<&crate::mission::TargetSpec> for TargetOut {
-    fn from(t: &crate::mission::TargetSpec) -> Self {
+impl From<&crate::planning::mission::TargetSpec> for TargetOut {
+    fn from(t: &crate::planning::mission::TargetSpec) -> Self {
         Self {
             id: t.id,
             x: t.x,
@@ -144,7 +135,7 @@ pub enum FormationError {
 }
 
 /// δ_u + |p_σ − p̂_u|·β_u: energy to fly out, serve the mission, fly home.
-pub fn energy_needed(m: &Mission, u: &crate::mission::UavSpec, to: Point) -> f64 {
+pub fn energy_needed(m: &Mission, u: &crate::planning::mission::UavSpec, to: Point) -> f64 {
     let start = Point::new(u.x, u.y);
     let delta = start.dist(to) * u.beta_j_per_m + u.alpha_j_per_s * m.duration_s;
     delta + m.edge.dist(to) * u.beta_j_per_m
@@ -169,7 +160,7 @@ pub enum OverloadPolicy {
 impl Formation {
     /// The UAVs with a role in the plan (watchers and relays).
     pub fn active_uavs(&self) -> impl Iterator<Item = &UavPlan> {
-        self.uavs.iter().filter(|u| u.role != PlanRole::Idle)
+        self.uavs.iter().filter(|u| u.role != Role::Idle)
     }
 
     /// UAV `id` if the plan gives it a role.
@@ -267,7 +258,7 @@ impl Formation {
                     });
                 }
             }
-            if u.role == PlanRole::Watch {
+            if u.role == Role::Watch {
                 let (Some(t), Some(_)) = (u.target, u.level) else {
                     out.push(FormationError::IncompleteWatcher(u.id));
                     continue;
@@ -369,7 +360,7 @@ impl Formation {
         // (all load, load of targets not declared overloaded) per sending UAV.
         let mut load: std::collections::BTreeMap<u32, (f64, f64)> = Default::default();
         let mut missing_q = BTreeSet::new();
-        for u in self.uavs.iter().filter(|u| u.role == PlanRole::Watch) {
+        for u in self.uavs.iter().filter(|u| u.role == Role::Watch) {
             let (Some(t), Some(l)) = (u.target, u.level) else {
                 continue;
             };

@@ -1,14 +1,14 @@
 //! Reading task frames off a byte stream (feature `tokio`).
 //!
 //! The socket owner for both daemons: it buffers bytes, asks
-//! [`uav_to_edge::check`](crate::uav_to_edge::check) whether a whole frame is
+//! [`uav_to_edge::check`](crate::wire::uav_to_edge::check) whether a whole frame is
 //! there, and hands out the frame's raw bytes, so a relay can forward them
 //! without re-encoding and the edge can decode them. A length over the limit
 //! is refused from the header alone, before its bytes are read or allocated.
 
 use tokio::io::{AsyncRead, AsyncReadExt};
 
-use crate::uav_to_edge::{FrameError, Limits, check};
+use crate::wire::uav_to_edge::{FrameError, Limits, check};
 
 /// Why a connection stopped yielding frames.
 #[derive(Debug, thiserror::Error)]
@@ -80,8 +80,8 @@ impl<R: AsyncRead + Unpin> FrameReader<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::level::CompressionLevel;
-    use crate::uav_to_edge::{Task, TaskHeader, encode};
+    use crate::planning::level::CompressionLevel;
+    use crate::wire::uav_to_edge::{Task, TaskHeader, encode};
 
     fn frame(id: u64, payload: usize) -> Vec<u8> {
         encode(&Task {

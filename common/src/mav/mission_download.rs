@@ -19,8 +19,8 @@ use mavlink::dialects::common::{
     MavMessage, MavMissionResult, MavMissionType,
 };
 
-use crate::mission_protocol::{ITEM_TIMEOUT, MAX_ITEMS, Peer, RETRIES};
-use crate::mission_upload::UploadError;
+use crate::mav::mission_protocol::{ITEM_TIMEOUT, MAX_ITEMS, Peer, RETRIES};
+use crate::mav::mission_upload::UploadError;
 
 /// What the caller must do.
 #[allow(clippy::large_enum_variant)]
@@ -180,9 +180,10 @@ impl MissionFetcher {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mission_items::{Assignment, Home, encode};
-    use crate::mission_protocol::{MissionReceiver, Output};
-    use crate::mission_upload::{MissionSender, SenderOutput};
+    use crate::mav::mission_items::{Assignment, encode};
+    use crate::mav::mission_protocol::{MissionReceiver, Output};
+    use crate::mav::mission_upload::{MissionSender, SenderOutput};
+    use crate::planning::vocabulary::Home;
     use std::time::Duration;
 
     const EDGE: Peer = (254, 190);
@@ -191,12 +192,12 @@ mod tests {
 
     fn items() -> Vec<MISSION_ITEM_INT_DATA> {
         let a = Assignment {
-            position: crate::geometry::Point::new(40.0, 30.0),
+            position: crate::planning::geometry::Point::new(40.0, 30.0),
             altitude_m: 20.0,
-            role: crate::formation::PlanRole::Watch,
+            role: crate::planning::vocabulary::Role::Watch,
             target: Some(2),
             level: crate::CompressionLevel::new(35).ok(),
-            next_hop: crate::fleet::NextHop::Uav(1),
+            next_hop: crate::planning::vocabulary::NextHop::Uav(1),
             scenario_tag: None,
         };
         encode(&a, Home::default(), UAV)
@@ -298,7 +299,7 @@ mod tests {
             );
         }
         // And it decodes to the same assignment.
-        let a = crate::mission_items::decode(&got, Home::default()).unwrap();
+        let a = crate::mav::mission_items::decode(&got, Home::default()).unwrap();
         assert_eq!(a.target, Some(2));
         assert_eq!(a.level.map(|l| l.get()), Some(35));
     }

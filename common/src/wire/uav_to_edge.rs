@@ -29,7 +29,7 @@
 use thiserror::Error;
 use wincode::{SchemaRead, SchemaWrite};
 
-use crate::level::CompressionLevel;
+use crate::planning::level::CompressionLevel;
 
 /// `b"A2UT"` read as a little-endian `u32`.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"A2UT");

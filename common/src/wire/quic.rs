@@ -26,8 +26,8 @@ use std::time::Duration;
 use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
 
-use crate::fleet::NextHop;
-use crate::uav_to_edge::{FrameError, Limits, check, peek_route};
+use crate::planning::vocabulary::NextHop;
+use crate::wire::uav_to_edge::{FrameError, Limits, check, peek_route};
 
 use rustls::pki_types::pem::PemObject;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::level::CompressionLevel;
+use crate::planning::level::CompressionLevel;
 
 /// The format version of the JSON file.
 pub const QTABLE_VERSION: u32 = 1;

@@ -35,7 +35,7 @@ use tokio::sync::mpsc;
 use tracing::{debug, warn};
 
 use crate::fleet::{MavlinkSection, beside_fleet};
-use crate::mission_protocol::Peer;
+use crate::mav::mission_protocol::Peer;
 
 /// Where a MAVLink endpoint talks.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -78,7 +78,7 @@ impl Validate for Scenarios {
             if let Some(c) = s
                 .classes
                 .iter()
-                .find(|c| crate::labels::wnid_of_file_name(c) != Some(c.as_str()))
+                .find(|c| crate::planning::labels::wnid_of_file_name(c) != Some(c.as_str()))
             {
                 return Err(FieldError::new(
                     format!("scenario[{i}].classes"),

@@ -20,7 +20,7 @@
 //!
 //! It also serves **downloads** of what it stores (a ground station such
 //! as QGroundControl reads the vehicle's mission on connect; a restarted
-//! edge reads each UAV's assignment, [`crate::mission_download`]):
+//! edge reads each UAV's assignment, [`crate::mav::mission_download`]):
 //! `MISSION_REQUEST_LIST` is answered with `MISSION_COUNT`, each
 //! `MISSION_REQUEST_INT` (or legacy `MISSION_REQUEST`) with that
 //! `MISSION_ITEM_INT`, a sequence number past the end with
@@ -398,7 +398,8 @@ impl MissionReceiver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mission_items::{Assignment, Home, encode};
+    use crate::mav::mission_items::{Assignment, encode};
+    use crate::planning::vocabulary::Home;
     use mavlink::dialects::common::{MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA, MavCmd};
 
     const ME: Peer = (3, 191);
@@ -407,12 +408,12 @@ mod tests {
 
     fn items() -> Vec<MISSION_ITEM_INT_DATA> {
         let a = Assignment {
-            position: crate::geometry::Point::new(10.0, 20.0),
+            position: crate::planning::geometry::Point::new(10.0, 20.0),
             altitude_m: 15.0,
-            role: crate::formation::PlanRole::Watch,
+            role: crate::planning::vocabulary::Role::Watch,
             target: Some(2),
             level: crate::CompressionLevel::new(30).ok(),
-            next_hop: crate::fleet::NextHop::Edge,
+            next_hop: crate::planning::vocabulary::NextHop::Edge,
             scenario_tag: None,
         };
         encode(
@@ -491,7 +492,7 @@ mod tests {
     #[test]
     fn a_mission_failing_the_check_is_refused_and_the_old_one_kept() {
         let t0 = Instant::now();
-        let mut rx = MissionReceiver::with_check(ME, crate::mission_items::check);
+        let mut rx = MissionReceiver::with_check(ME, crate::mav::mission_items::check);
         let good = items();
         for m in [count(2), MavMessage::MISSION_ITEM_INT(good[0].clone())] {
             rx.handle(t0, GCS, &m);

@@ -10,9 +10,7 @@ use a2uav_agent::flight::EnergyModel;
 use a2uav_agent::uav_controller::{self as agent, UavController, UavSetup};
 use a2uav_common::mav::mission_items::{Assignment, autopilot_items, encode};
 use a2uav_common::planning::geometry::Point;
-use a2uav_common::planning::vocabulary::Home;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{Home, NextHop, Role};
 use a2uav_edge::fleet_controller::{
     AGENT_COMPONENT, Action, ControllerConfig, EDGE, FleetController, Input, Now,
 };
@@ -356,7 +354,14 @@ fn a_fleet_takes_its_missions_flies_them_and_a_lost_uav_asks_for_one_repair() {
         .collect();
     assert_eq!(repairs, [vec![2]]);
     w.run_to(w.t + 10 * S);
-    assert_eq!(w.events("uav_lost").len(), 1, "only UAV 2");
+    let lost = w.events("uav_lost");
+    assert_eq!(lost.len(), 1, "only UAV 2: {lost:?}");
+    assert_eq!(lost[0]["uav"], 2);
+    let silent = lost[0]["silent_s"].as_f64().unwrap_or(0.0);
+    assert!(
+        silent >= cfg.lost_after.as_secs_f64() && silent < cfg.lost_after.as_secs_f64() + 0.1,
+        "declared lost lost_after after its last heartbeat: {silent}"
+    );
 }
 
 #[test]

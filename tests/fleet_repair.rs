@@ -883,8 +883,17 @@ fn recovery_run(tag: &str, on_loss: &str, ids: &[u32], kill: bool) -> (Recovery,
                 std::thread::sleep(Duration::from_millis(50)); // polling pace
             }
             out.back = Some(killed.elapsed());
+            // The window opens once the new route carries a steady stream
+            // (8 more tasks, one second at 8 fps), counted, not timed.
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while delivered(&mut f.edge, &mut snaps, w1) < base + 8 {
+                assert!(
+                    Instant::now() < deadline,
+                    "UAV {w1}'s stream did not resume"
+                );
+                std::thread::sleep(Duration::from_millis(50)); // polling pace
+            }
         }
-        std::thread::sleep(Duration::from_secs(1)); // let the new route fill
     }
     out.rate = accomplished_rate(&mut f.edge, &mut snaps, WINDOW);
     let (report, _, stats) = stop_leaves_first(f, &[w1 as u32, w2 as u32]);
@@ -906,6 +915,17 @@ fn recovery_run(tag: &str, on_loss: &str, ids: &[u32], kill: bool) -> (Recovery,
         assert!(missing <= lost.in_dead + dropped, "UAV {w}: {lost:?}");
         if kill && w == w1 {
             assert_eq!(lost.dead_hops, [relay as u32], "UAV {w}: {lost:?}");
+            // What died in the relay is at most what the survivors handed it.
+            let handed: u64 = alive
+                .values()
+                .filter_map(|s| s.by_origin.get(&(w as u32)))
+                .filter_map(|o| o.sent_to.get(&relay.to_string()))
+                .sum();
+            assert!(
+                lost.in_dead <= handed && handed > 0,
+                "UAV {w}: {} lost in the relay, {handed} handed to it",
+                lost.in_dead
+            );
         } else {
             assert_eq!(lost.in_dead, 0, "UAV {w}: {lost:?}");
             assert!(lost.dead_hops.is_empty(), "UAV {w}: {lost:?}");

@@ -15,6 +15,25 @@ pub fn set_skew_us(skew: i64) {
     SKEW_US.store(skew, Ordering::Relaxed);
 }
 
+/// The two clocks a sans-IO controller is handed at every step (the edge's
+/// fleet controller, the agent's UAV controller): monotonic for timers,
+/// and wall time in ns (this process's [`now_us`] clock) for `TIMESYNC`.
+#[derive(Clone, Copy, Debug)]
+pub struct Now {
+    pub mono: std::time::Instant,
+    pub wall_ns: i64,
+}
+
+impl Now {
+    /// The clocks as they read now.
+    pub fn read() -> Self {
+        Self {
+            mono: std::time::Instant::now(),
+            wall_ns: now_us() as i64 * 1000,
+        }
+    }
+}
+
 pub fn now_us() -> u64 {
     let t = SystemTime::now()
         .duration_since(UNIX_EPOCH)

@@ -59,6 +59,13 @@ pub mod planning {
 
 /// MAVLink: mission items, the mission protocol, TIMESYNC, endpoints.
 pub mod mav {
+    /// The agents' MAVLink component id (`MAV_COMP_ID_ONBOARD_COMPUTER`);
+    /// an agent's system id is its UAV id.
+    pub const AGENT_COMPONENT: u8 = 191;
+    /// The edge's MAVLink address: system 254, component 190
+    /// (`MAV_COMP_ID_MISSIONPLANNER`).
+    pub const EDGE: mission_protocol::Peer = (254, 190);
+
     #[cfg(feature = "tokio")]
     pub mod mavlink_link;
     pub mod mission_download;

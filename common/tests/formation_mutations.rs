@@ -12,8 +12,7 @@ use a2uav_common::planning::formation::{
 use a2uav_common::planning::geometry::Point;
 use a2uav_common::planning::mission::{LinkModel, Mission, TargetSpec, UavSpec};
 use a2uav_common::planning::qtable::QTable;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 
 fn q() -> QTable {
     QTable::synthetic(&[("tolerant", 0.2), ("fragile", 0.8)])

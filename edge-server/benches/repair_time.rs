@@ -12,8 +12,7 @@ use std::time::Instant;
 
 use a2uav_common::planning::formation::Formation;
 use a2uav_common::planning::mission::Mission;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use a2uav_edge::planner::repair::{RepairOptions, local_repair, repair};
 use a2uav_edge::planner::{PlannerKind, milp::MilpOptions, plan_with};
 

@@ -17,8 +17,7 @@ use std::path::Path;
 use a2uav_common::CompressionLevel;
 use a2uav_common::planning::formation::{Formation, TargetOut, UavPlan};
 use a2uav_common::planning::geometry::Point;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use serde::Serialize;
 
 use crate::evaluate::{NetParams, SimTask, scenario_text, simulate};

@@ -41,6 +41,8 @@ pub struct Push {
     /// The active UAVs of the plan these missions belong to (all of it, not
     /// only the UAVs pushed to); `None` leaves the plan in force unchanged.
     pub plan: Option<BTreeSet<u8>>,
+    /// UAVs known to hold their places already (an adopted formation).
+    pub on_station: Vec<u8>,
     pub done: oneshot::Sender<Vec<UploadResult>>,
 }
 
@@ -68,10 +70,7 @@ pub enum ControlEvent {
 }
 
 fn now() -> Now {
-    Now {
-        mono: Instant::now(),
-        wall_ns: a2uav_common::clock::now_us() as i64 * 1000,
-    }
+    Now::read()
 }
 
 /// Requests waiting for their answer, by batch.
@@ -123,6 +122,9 @@ impl Control {
                             done.pushes.insert(next_batch, p.done);
                             if let Some(active) = p.plan {
                                 core.handle(now(), Input::Plan { active });
+                            }
+                            if !p.on_station.is_empty() {
+                                core.handle(now(), Input::OnStation { uavs: p.on_station });
                             }
                             core.handle(now(), Input::Upload { batch: next_batch, missions: p.missions });
                         }

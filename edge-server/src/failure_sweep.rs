@@ -47,8 +47,7 @@ use std::path::Path;
 use a2uav_common::planning::formation::Formation;
 use a2uav_common::planning::mission::{LinkModel, Mission};
 use a2uav_common::planning::qtable::QTable;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use serde::{Deserialize, Serialize};
 
 use crate::evaluate::{

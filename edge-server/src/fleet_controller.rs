@@ -62,10 +62,8 @@ use serde_json::{Value, json};
 
 use crate::battery_watch::BatteryWatch;
 
-/// The edge's MAVLink address.
-pub const EDGE: Peer = (254, 190);
-/// The agents' component id (onboard computer).
-pub const AGENT_COMPONENT: u8 = 191;
+pub use a2uav_common::clock::Now;
+pub use a2uav_common::mav::{AGENT_COMPONENT, EDGE};
 
 /// Missions to upload: system id → items.
 pub type Missions = Vec<(u8, Vec<MISSION_ITEM_INT_DATA>)>;
@@ -100,14 +98,6 @@ impl Default for ControllerConfig {
     }
 }
 
-/// The two clocks the core needs: monotonic for timers, wall (ns, the
-/// edge clock tasks are judged on) for TIMESYNC.
-#[derive(Clone, Copy, Debug)]
-pub struct Now {
-    pub mono: Instant,
-    pub wall_ns: i64,
-}
-
 /// What comes in.
 #[derive(Debug)]
 pub enum Input<'a> {
@@ -122,6 +112,10 @@ pub enum Input<'a> {
     /// Read these UAVs' current missions; answered by
     /// [`Action::Downloaded`] with the same `batch`.
     Download { batch: u64, uavs: Vec<u8> },
+    /// These UAVs hold their places already (a restarted edge adopted the
+    /// formation they fly; their one `MISSION_ITEM_REACHED` went to the
+    /// edge before): on station, so their battery drain is measured.
+    OnStation { uavs: Vec<u8> },
 }
 
 /// One UAV's downloaded mission, or why not.
@@ -302,6 +296,16 @@ impl FleetController {
                 self.queued.push_back((batch, missions));
                 self.start_next_batch(now.mono);
             }
+            Input::OnStation { uavs } => {
+                for id in uavs {
+                    let s = &mut self.uav(id).status;
+                    if !s.on_station {
+                        s.on_station = true;
+                        let position = s.position;
+                        self.event("uav_on_station", json!({ "uav": id, "position": position }));
+                    }
+                }
+            }
             Input::Download { batch, uavs } => {
                 self.queued_fetches.push_back((batch, uavs));
                 self.start_fetches(now.mono);
@@ -352,7 +356,7 @@ impl FleetController {
                 }
                 if !u.status.alive {
                     u.status.alive = true;
-                    u.status.available = !u.returning;
+                    u.status.available = !u.returning && !u.status.excluded;
                     u.up_since = Some(now.mono);
                     let losses = u.status.losses;
                     self.event("uav_seen", json!({ "uav": id, "losses": losses }));
@@ -406,6 +410,9 @@ impl FleetController {
         let Some(b) = self.batch.as_mut() else {
             return;
         };
+        if b.results.iter().any(|r| r.0 == id) {
+            return; // concluded already (declared lost meanwhile)
+        }
         let attempt = b.attempts.get(&id).copied().unwrap_or(1);
         let error = result.err().map(|e| e.to_string());
         if let Err(e @ UploadError::Rejected(_)) = result {
@@ -454,7 +461,9 @@ impl FleetController {
     }
 
     fn start_fetches(&mut self, now: Instant) {
-        if self.fetches.is_some() {
+        // Never a download and an upload at once: a UAV's replies to the
+        // one (its ACKs) would end the other.
+        if self.fetches.is_some() || self.batch.is_some() {
             return;
         }
         let Some((id, uavs)) = self.queued_fetches.pop_front() else {
@@ -510,6 +519,10 @@ impl FleetController {
                 });
             }
             self.start_fetches(now);
+            self.start_next_batch(now);
+            if self.batch.as_ref().is_some_and(|b| b.items.is_empty()) {
+                self.finish_batch(now);
+            }
         }
     }
 
@@ -534,7 +547,7 @@ impl FleetController {
     }
 
     fn start_next_batch(&mut self, now: Instant) {
-        if self.batch.is_some() {
+        if self.batch.is_some() || self.fetches.is_some() {
             return;
         }
         let Some((id, missions)) = self.queued.pop_front() else {
@@ -578,6 +591,9 @@ impl FleetController {
             // An empty batch finishes at once.
             if self.batch.as_ref().is_some_and(|b| b.items.is_empty()) {
                 self.finish_batch(now);
+            }
+            if self.batch.is_none() {
+                self.start_fetches(now);
             }
         }
     }
@@ -630,6 +646,25 @@ impl FleetController {
                     u.returning = true;
                     newly_lost.push((u.status.id, u.status.silent_s));
                 }
+            }
+        }
+        for &(id, _) in &newly_lost {
+            // A UAV declared lost does not hold its batch up: its upload
+            // (running or waiting to retry) ends now, as a timeout.
+            let pending = self
+                .batch
+                .as_ref()
+                .is_some_and(|b| b.items.contains_key(&id) && b.results.iter().all(|r| r.0 != id));
+            if pending {
+                let attempt = self
+                    .batch
+                    .as_ref()
+                    .and_then(|b| b.attempts.get(&id).copied())
+                    .unwrap_or(1);
+                if let Some(b) = self.batch.as_mut() {
+                    b.senders.remove(&id);
+                }
+                self.conclude(id, Err(UploadError::Timeout), attempt, 0);
             }
         }
         for (id, silent_s) in newly_lost {

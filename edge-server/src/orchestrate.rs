@@ -25,9 +25,7 @@ use a2uav_common::mav::mission_items::{Assignment, encode, scenario_tag};
 use a2uav_common::planning::formation::{Formation, UavPlan};
 use a2uav_common::planning::mission::Mission;
 use a2uav_common::planning::qtable::QTable;
-use a2uav_common::planning::vocabulary::Home;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{Home, NextHop, Role};
 use serde_json::json;
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{info, warn};
@@ -191,12 +189,24 @@ impl Running {
         missions: Vec<(u8, Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>)>,
         plan: Option<BTreeSet<u8>>,
     ) -> Result<Vec<control::UploadResult>, OrchestrateError> {
+        self.push_adopting(missions, plan, Vec::new()).await
+    }
+
+    /// [`Self::push`], telling the control plane that `on_station` hold
+    /// their places already.
+    async fn push_adopting(
+        &self,
+        missions: Vec<(u8, Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>)>,
+        plan: Option<BTreeSet<u8>>,
+        on_station: Vec<u8>,
+    ) -> Result<Vec<control::UploadResult>, OrchestrateError> {
         let stopped = || OrchestrateError::Plan("control plane stopped".into());
         let (done, done_rx) = oneshot::channel();
         self.requests
             .send(control::Request::Push(Push {
                 missions,
                 plan,
+                on_station,
                 done,
             }))
             .await
@@ -411,11 +421,33 @@ async fn adopt_in_force(
         .filter_map(|u| u8::try_from(u.id).ok())
         .collect();
     let mut assignments = std::collections::BTreeMap::new();
+    let fleet = control::snapshot(&ctl.fleet);
     for (uav, r) in ctl.fetch(ids).await? {
         let items = match r {
             Ok(items) => items,
             Err(e) => return Ok(Err(format!("UAV {uav}: mission download failed: {e}"))),
         };
+        if items.is_empty() {
+            // Nothing assigned (an agent restarted too): idle where it is.
+            let at = fleet
+                .iter()
+                .find(|s| s.id == uav)
+                .and_then(|s| s.position)
+                .unwrap_or([0.0, 0.0]);
+            assignments.insert(
+                u32::from(uav),
+                Assignment {
+                    position: a2uav_common::planning::geometry::Point::new(at[0], at[1]),
+                    altitude_m: m.altitude_m,
+                    role: Role::Idle,
+                    target: None,
+                    level: None,
+                    next_hop: NextHop::Edge,
+                    scenario_tag: None,
+                },
+            );
+            continue;
+        }
         match a2uav_common::mav::mission_items::decode(&items, m.home) {
             Ok(a) => {
                 assignments.insert(u32::from(uav), a);
@@ -809,8 +841,26 @@ pub async fn run(
                     );
                     emit_plan(&f, plan_ms, "resumed");
                     routes.replace(f.uavs.iter().filter_map(|u| u.next_hop.map(|h| (u.id, h))));
-                    // Nothing to push: the controller learns the plan in force.
-                    ctl.push(Vec::new(), Some(active_set(&f))).await?;
+                    // Nothing to push: the controller learns the plan in
+                    // force, and that its UAVs stand where it puts them.
+                    let fleet = control::snapshot(&ctl.fleet);
+                    let placed: Vec<u8> = f
+                        .uavs
+                        .iter()
+                        .filter(|u| {
+                            fleet.iter().any(|s| {
+                                u32::from(s.id) == u.id
+                                    && s.position.is_some_and(|p| {
+                                        (mission.edge.x + p[0] - u.x)
+                                            .hypot(mission.edge.y + p[1] - u.y)
+                                            < 1.0
+                                    })
+                            })
+                        })
+                        .filter_map(|u| u8::try_from(u.id).ok())
+                        .collect();
+                    ctl.push_adopting(Vec::new(), Some(active_set(&f)), placed)
+                        .await?;
                     let plan = Plan {
                         formation: f,
                         mission,

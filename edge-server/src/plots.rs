@@ -200,8 +200,7 @@ fn draw_formation<DB: DrawingBackend>(
     f: &a2uav_common::planning::formation::Formation,
     area: [f64; 2],
 ) -> Result<(), String> {
-    use a2uav_common::planning::vocabulary::NextHop;
-    use a2uav_common::planning::vocabulary::Role;
+    use a2uav_common::planning::vocabulary::{NextHop, Role};
     let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let covered = f.predictions.iter().filter(|p| p.covered).count();

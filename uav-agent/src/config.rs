@@ -11,8 +11,7 @@ use std::collections::BTreeMap;
 use a2uav_common::fleet::{Fleet, MavlinkSection, Transport, UavEntry};
 use a2uav_common::mav::mavlink_link::{Endpoint, SigningKey};
 use a2uav_common::planning::mission::Mission;
-use a2uav_common::planning::vocabulary::Home;
-use a2uav_common::planning::vocabulary::{NextHop, Role};
+use a2uav_common::planning::vocabulary::{Home, NextHop, Role};
 use a2uav_common::wire::quic::{FleetTls, Identity};
 
 use crate::control::ControlConfig;

@@ -18,8 +18,8 @@ use tokio::time::sleep_until;
 use tracing::{info, warn};
 
 use crate::flight::EnergyModel;
+pub use crate::uav_controller::{AGENT_COMPONENT, Applied};
 use crate::uav_controller::{Action, Input, Now, UavController, UavSetup};
-pub use crate::uav_controller::{Applied, COMPONENT};
 
 #[derive(Clone, Debug)]
 pub struct ControlConfig {
@@ -35,10 +35,7 @@ pub struct ControlConfig {
 }
 
 fn now() -> Now {
-    Now {
-        mono: Instant::now(),
-        wall_ns: a2uav_common::clock::now_us() as i64 * 1000,
-    }
+    Now::read()
 }
 
 async fn recv_opt(l: Option<&Link>) -> io::Result<a2uav_common::mav::mavlink_link::Received> {
@@ -83,7 +80,7 @@ pub async fn run(
     applied: watch::Sender<Option<Applied>>,
     mut stop: watch::Receiver<bool>,
 ) -> io::Result<()> {
-    let me = (cfg.system_id, COMPONENT);
+    let me = (cfg.system_id, AGENT_COMPONENT);
     let link = Link::open(&cfg.endpoint, me, cfg.key.as_ref()).await?;
     let autopilot = match &cfg.autopilot {
         Some(ep) => Some(Link::open(ep, me, None).await?),

@@ -12,7 +12,8 @@
 //!   its `MISSION_ACK`, any mission that does not decode to an
 //!   [`Assignment`] and then keeps the current one; a complete mission
 //!   that decodes becomes the new assignment (new level, target, next hop)
-//!   and the UAV flies to its waypoint.
+//!   and the UAV flies to its waypoint (or, at the place it holds already,
+//!   stays on station: a re-route does not pause a watcher's stream).
 //! - **Flight**: the built-in [`Kinematic`] model stepped at 10 Hz, or, with
 //!   an autopilot, the waypoint forwarded (without our `USER_1` items) by a
 //!   [`MissionSender`] and the autopilot's `GLOBAL_POSITION_INT`,
@@ -45,8 +46,8 @@ use tracing::{info, warn};
 
 use crate::flight::{EnergyModel, Kinematic};
 
-/// Our MAVLink component id: `MAV_COMP_ID_ONBOARD_COMPUTER`.
-pub const COMPONENT: u8 = 191;
+pub use a2uav_common::clock::Now;
+pub use a2uav_common::mav::AGENT_COMPONENT;
 
 /// Heartbeat period.
 pub const HEARTBEAT: Duration = Duration::from_secs(1);
@@ -61,13 +62,6 @@ pub struct Applied {
     pub assignment: Assignment,
     /// The waypoint has been reached (watchers stream only then).
     pub on_station: bool,
-}
-
-/// Monotonic time for timers, wall time (ns) for TIMESYNC answers.
-#[derive(Clone, Copy, Debug)]
-pub struct Now {
-    pub mono: Instant,
-    pub wall_ns: i64,
 }
 
 /// What the core needs to know about its UAV.
@@ -143,7 +137,7 @@ fn heartbeat() -> MavMessage {
 
 impl UavController {
     pub fn new(setup: UavSetup) -> Self {
-        let me = (setup.system_id, COMPONENT);
+        let me = (setup.system_id, AGENT_COMPONENT);
         Self {
             receiver: MissionReceiver::with_check(me, mission_items::check),
             kin: Kinematic::new(Point::new(0.0, 0.0), setup.speed, setup.energy),
@@ -432,12 +426,28 @@ impl UavController {
         info!(role = ?a.role, target = ?a.target, level = ?a.level, next_hop = ?a.next_hop,
               x = a.position.x, y = a.position.y, "assignment applied");
         let goal = a.position;
+        // A new next hop, level or target at the place it holds already
+        // (a repair re-routing an orphan): no flight, and it stays on
+        // station, so a watcher does not pause streaming.
+        let stays = self
+            .applied
+            .as_ref()
+            .is_some_and(|p| p.on_station && p.assignment.position.dist(goal) < 0.5);
         self.applied = Some(Applied {
             assignment: a,
-            on_station: false,
+            on_station: stays,
         });
         self.actions
             .push_back(Action::Applied(self.applied.clone()));
+        if stays {
+            // Item 0 is reached (it was already): the edge, which marks a
+            // UAV off station with every new mission, hears it again.
+            self.actions.push_back(Action::ToEdge {
+                to: None,
+                msg: MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq: 0 }),
+            });
+            return;
+        }
         match &mut self.ap {
             Some(ap) => {
                 let flight = autopilot_items(items);

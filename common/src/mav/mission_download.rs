@@ -120,6 +120,17 @@ impl MissionFetcher {
             return Vec::new();
         }
         match msg {
+            // A count again, with another number, while items arrive: the
+            // vehicle's mission changed under the download (its serving
+            // keeps no state); start over on the new one.
+            MavMessage::MISSION_COUNT(c)
+                if c.mission_type == self.mission_type
+                    && self.count.is_some_and(|n| n != c.count) =>
+            {
+                self.count = None;
+                self.items.clear();
+                self.handle(now, from, msg)
+            }
             MavMessage::MISSION_COUNT(c)
                 if c.mission_type == self.mission_type && self.count.is_none() =>
             {
@@ -186,7 +197,7 @@ mod tests {
     use crate::planning::vocabulary::Home;
     use std::time::Duration;
 
-    const EDGE: Peer = (254, 190);
+    use crate::mav::EDGE;
     const UAV: Peer = (3, 191);
     const T: MavMissionType = MavMissionType::MAV_MISSION_TYPE_MISSION;
 
@@ -374,6 +385,43 @@ mod tests {
         let mut f = MissionFetcher::new(UAV, T, now);
         f.start();
         assert!(f.handle(now, (9, 191), &nack).is_empty());
+    }
+
+    #[test]
+    fn a_mission_that_changes_under_the_download_is_read_again_whole() {
+        let now = Instant::now();
+        let mut f = MissionFetcher::new(UAV, T, now);
+        f.start();
+        let count = |n: u16| {
+            MavMessage::MISSION_COUNT(mavlink::dialects::common::MISSION_COUNT_DATA {
+                count: n,
+                target_system: EDGE.0,
+                target_component: EDGE.1,
+                mission_type: T,
+                opaque_id: 0,
+            })
+        };
+        let item = |seq: u16| {
+            MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                seq,
+                mission_type: T,
+                ..items()[0].clone()
+            })
+        };
+        f.handle(now, UAV, &count(3));
+        f.handle(now, UAV, &item(0));
+        // The vehicle now holds two items; the next count says so.
+        let out = f.handle(now, UAV, &count(2));
+        assert!(
+            matches!(&out[..], [FetchOutput::Send { msg: MavMessage::MISSION_REQUEST_INT(r), .. }] if r.seq == 0),
+            "starts over: {out:?}"
+        );
+        f.handle(now, UAV, &item(0));
+        let out = f.handle(now, UAV, &item(1));
+        assert!(
+            matches!(out.last(), Some(FetchOutput::Finished(Ok(v))) if v.len() == 2),
+            "{out:?}"
+        );
     }
 
     #[test]

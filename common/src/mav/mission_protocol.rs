@@ -135,6 +135,44 @@ pub fn item_int_from_legacy(i: &MISSION_ITEM_DATA) -> MISSION_ITEM_INT_DATA {
     }
 }
 
+/// `MISSION_ITEM_INT` → `MISSION_ITEM` (float lat/lon), for legacy readers.
+pub fn item_legacy_from_int(i: &MISSION_ITEM_INT_DATA) -> MISSION_ITEM_DATA {
+    #[allow(deprecated)]
+    let global = matches!(
+        i.frame,
+        MavFrame::MAV_FRAME_GLOBAL_INT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+            | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT_INT
+            | MavFrame::MAV_FRAME_GLOBAL
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT
+    );
+    let scale = |v: i32| {
+        if global {
+            (f64::from(v) / 1e7) as f32
+        } else {
+            v as f32
+        }
+    };
+    MISSION_ITEM_DATA {
+        param1: i.param1,
+        param2: i.param2,
+        param3: i.param3,
+        param4: i.param4,
+        x: scale(i.x),
+        y: scale(i.y),
+        z: i.z,
+        seq: i.seq,
+        command: i.command,
+        target_system: i.target_system,
+        target_component: i.target_component,
+        frame: i.frame,
+        current: i.current,
+        autocontinue: i.autocontinue,
+        mission_type: i.mission_type,
+    }
+}
+
 #[allow(deprecated)]
 fn frame_supported(f: MavFrame) -> bool {
     matches!(
@@ -202,19 +240,25 @@ impl MissionReceiver {
         }
     }
 
-    /// A download's answer for item `seq` of `t`'s store.
-    fn serve_item(&self, to: Peer, t: MavMissionType, seq: u16) -> Vec<Output> {
+    /// A download's answer for item `seq` of `t`'s store: `MISSION_ITEM_INT`,
+    /// or legacy `MISSION_ITEM` to a legacy `MISSION_REQUEST`.
+    fn serve_item(&self, to: Peer, t: MavMissionType, seq: u16, legacy: bool) -> Vec<Output> {
         match self.mission(t).get(usize::from(seq)) {
-            Some(i) => vec![Output::Send {
-                peer: to,
-                msg: MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+            Some(i) => {
+                let item = MISSION_ITEM_INT_DATA {
                     target_system: to.0,
                     target_component: to.1,
                     seq,
                     mission_type: t,
                     ..i.clone()
-                }),
-            }],
+                };
+                let msg = if legacy {
+                    MavMessage::MISSION_ITEM(item_legacy_from_int(&item))
+                } else {
+                    MavMessage::MISSION_ITEM_INT(item)
+                };
+                vec![Output::Send { peer: to, msg }]
+            }
             None => vec![self.ack(to, t, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)],
         }
     }
@@ -288,10 +332,10 @@ impl MissionReceiver {
             MavMessage::MISSION_REQUEST_INT(r)
                 if addressed(r.target_system, r.target_component) =>
             {
-                self.serve_item(from, r.mission_type, r.seq)
+                self.serve_item(from, r.mission_type, r.seq, false)
             }
             MavMessage::MISSION_REQUEST(r) if addressed(r.target_system, r.target_component) => {
-                self.serve_item(from, r.mission_type, r.seq)
+                self.serve_item(from, r.mission_type, r.seq, true)
             }
             MavMessage::MISSION_CLEAR_ALL(c) if addressed(c.target_system, c.target_component) => {
                 self.stores.remove(&type_key(c.mission_type));

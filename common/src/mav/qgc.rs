@@ -62,8 +62,7 @@ mod tests {
     use super::*;
     use crate::mav::mission_items::{Assignment, encode};
     use crate::planning::geometry::Point;
-    use crate::planning::vocabulary::NextHop;
-    use crate::planning::vocabulary::Role;
+    use crate::planning::vocabulary::{NextHop, Role};
 
     #[test]
     fn plan_file_has_the_qgc_shape() {

@@ -170,8 +170,7 @@ pub(crate) fn write_qgc(
     altitude: f32,
 ) -> anyhow::Result<()> {
     use a2uav_common::mav::mission_items::encode;
-    use a2uav_common::planning::vocabulary::Home;
-    use a2uav_common::planning::vocabulary::Role;
+    use a2uav_common::planning::vocabulary::{Home, Role};
     let (lat, lon) = home
         .split_once(',')
         .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)))

@@ -9,8 +9,7 @@ use a2uav_common::mav::mavlink_link::heartbeat;
 use a2uav_common::mav::mission_items::{Assignment, encode};
 use a2uav_common::mav::mission_protocol::{MissionReceiver, Output};
 use a2uav_common::planning::geometry::Point;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use mavlink::dialects::common::{MavMissionResult, MavType, TIMESYNC_DATA};
 
 use super::*;
@@ -673,4 +672,61 @@ fn a_silent_uav_times_out_without_holding_up_the_others_forever() {
     let nine = done[0].1.iter().find(|r| r.0 == 9).unwrap();
     assert_eq!(nine.1, Err(UploadError::Timeout));
     assert!(done[0].1.iter().any(|r| r == &(1, Ok(()))));
+}
+
+#[test]
+fn a_uav_declared_lost_mid_upload_ends_its_batch_at_once() {
+    let mut s = Sim::new();
+    s.heartbeat(9);
+    s.core.handle(
+        s.now(),
+        Input::Upload {
+            batch: 0,
+            missions: vec![(9, assignment(9, 0))],
+        },
+    );
+    s.drain();
+    // Nothing answers and no heartbeat comes: lost at `lost_after`, and
+    // the batch ends then, not after the sender's own retries (~9 s).
+    s.advance_to(ControllerConfig::default().lost_after + ms(10));
+    let done: Vec<_> = s
+        .actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::UploadDone { batch: 0, results } => Some(results.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(done, [vec![(9, Err(UploadError::Timeout))]]);
+    assert_eq!(s.events("uav_excluded").len(), 1);
+    // Its sender's later timeouts conclude nothing twice.
+    let t = s.t;
+    s.advance_to(t + 20 * S);
+    assert_eq!(s.events("uav_excluded").len(), 1);
+    assert_eq!(
+        s.actions
+            .iter()
+            .filter(|a| matches!(a, Action::UploadDone { .. }))
+            .count(),
+        1
+    );
+}
+
+#[test]
+fn a_uav_excluded_before_it_was_first_heard_is_not_available_when_it_is() {
+    let mut s = Sim::new();
+    s.core.handle(
+        s.now(),
+        Input::Upload {
+            batch: 0,
+            missions: vec![(5, assignment(5, 0))],
+        },
+    );
+    s.drain();
+    s.advance_to(60 * S);
+    let five = s.core.statuses(s.now().mono).pop().unwrap();
+    assert!(five.excluded, "{five:?}");
+    s.heartbeat(5);
+    let five = s.core.statuses(s.now().mono).pop().unwrap();
+    assert!(five.alive && five.excluded && !five.available, "{five:?}");
 }

@@ -17,8 +17,7 @@ use a2uav_common::mav::mission_items::Assignment;
 use a2uav_common::planning::formation::{Formation, UavPlan};
 use a2uav_common::planning::mission::Mission;
 use a2uav_common::planning::qtable::QTable;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 
 use super::compression::{Levels, compression};
 use super::layout::{Layout, Node};

@@ -4,8 +4,7 @@
 
 use a2uav_common::planning::formation::{UavPlan, energy_needed};
 use a2uav_common::planning::mission::Mission;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use pathfinding::prelude::{Matrix, kuhn_munkres};
 
 use super::PlanError;

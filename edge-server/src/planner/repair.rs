@@ -20,8 +20,7 @@
 use a2uav_common::planning::formation::{Formation, UavPlan, energy_needed};
 use a2uav_common::planning::mission::Mission;
 use a2uav_common::planning::qtable::QTable;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use serde::Serialize;
 
 use super::{PlanError, PlannerKind, milp::MilpOptions, plan_with};

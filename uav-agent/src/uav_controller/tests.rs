@@ -4,13 +4,12 @@
 
 use a2uav_common::mav::mission_items::encode;
 use a2uav_common::mav::mission_upload::UploadError;
-use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::planning::vocabulary::Role;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use mavlink::dialects::common::{MavMissionResult, TIMESYNC_DATA};
 
 use super::*;
 
-const EDGE: Peer = (254, 190);
+use a2uav_common::mav::EDGE;
 const ME: u8 = 3;
 
 struct Sim {
@@ -82,7 +81,7 @@ impl Sim {
     /// Uploads `items` the way the edge does; the upload's result.
     fn upload(&mut self, items: &[MISSION_ITEM_INT_DATA]) -> Result<(), UploadError> {
         let mut s = MissionSender::new(
-            (ME, COMPONENT),
+            (ME, AGENT_COMPONENT),
             MavMissionType::MAV_MISSION_TYPE_MISSION,
             items,
             self.t0 + self.t,
@@ -103,7 +102,7 @@ impl Sim {
             for a in self.edge_sends(&m) {
                 if let Action::ToEdge { msg, .. } = a {
                     let now = self.t0 + self.t;
-                    feed(s.handle(now, (ME, COMPONENT), &msg), &mut to_agent);
+                    feed(s.handle(now, (ME, AGENT_COMPONENT), &msg), &mut to_agent);
                 }
             }
         }
@@ -124,7 +123,7 @@ fn assignment(x: f64, level: u8) -> Assignment {
 }
 
 fn items(a: &Assignment) -> Vec<MISSION_ITEM_INT_DATA> {
-    encode(a, Home::default(), (ME, COMPONENT))
+    encode(a, Home::default(), (ME, AGENT_COMPONENT))
 }
 
 /// Equal up to the mission items' 1e-7° (about 1 cm) grid.
@@ -207,7 +206,7 @@ fn timesync_requests_are_answered_with_the_agent_wall_clock() {
         tc1: 0,
         ts1: 77,
         target_system: ME,
-        target_component: COMPONENT,
+        target_component: AGENT_COMPONENT,
     }));
     assert_eq!(
         out,
@@ -226,7 +225,7 @@ fn timesync_requests_are_answered_with_the_agent_wall_clock() {
         tc1: 5,
         ts1: 77,
         target_system: ME,
-        target_component: COMPONENT,
+        target_component: AGENT_COMPONENT,
     }));
     assert!(out.is_empty());
 }
@@ -274,7 +273,7 @@ fn with_an_autopilot_the_waypoint_is_forwarded_and_its_arrival_followed() {
     for _ in 0..100 {
         let Some(m) = pending.pop() else { break };
         let now = s.t0 + s.t;
-        for o in px4.handle(now, (ME, COMPONENT), &m) {
+        for o in px4.handle(now, (ME, AGENT_COMPONENT), &m) {
             match o {
                 Output::Send { msg, .. } => {
                     s.core.handle(
@@ -332,4 +331,40 @@ fn with_an_autopilot_the_waypoint_is_forwarded_and_its_arrival_followed() {
         "arrival forwarded to the edge"
     );
     assert!((s.core.position().x - 30.0).abs() < 0.1);
+}
+
+#[test]
+fn a_new_next_hop_at_the_same_place_keeps_the_uav_on_station() {
+    let mut s = Sim::new(false);
+    let a = assignment(20.0, 40);
+    assert_eq!(s.upload(&items(&a)), Ok(()));
+    s.run_to(Duration::from_secs(10));
+    assert!(s.core.applied().unwrap().on_station);
+    let before = s.out.len();
+    let rerouted = Assignment {
+        next_hop: NextHop::Uav(7),
+        ..a.clone()
+    };
+    assert_eq!(s.upload(&items(&rerouted)), Ok(()));
+    let now = applied(&s.out[before..]);
+    assert_eq!(now.len(), 1);
+    let now = now[0].as_ref().unwrap();
+    assert!(now.on_station, "no pause: {now:?}");
+    assert_eq!(now.assignment.next_hop, NextHop::Uav(7));
+    assert_eq!(
+        count(
+            &s.out[before..],
+            |m| matches!(m, MavMessage::MISSION_ITEM_REACHED(r) if r.seq == 0)
+        ),
+        1,
+        "the edge hears it is on station"
+    );
+    // A new place is flown to: off station until there.
+    let moved = Assignment {
+        position: Point::new(40.0, 0.0),
+        ..a
+    };
+    let before = s.out.len();
+    assert_eq!(s.upload(&items(&moved)), Ok(()));
+    assert!(!applied(&s.out[before..])[0].as_ref().unwrap().on_station);
 }

@@ -193,7 +193,6 @@ mod tests {
     use super::*;
     use crate::mav::mission_items::{Assignment, encode};
     use crate::mav::mission_protocol::{MissionReceiver, Output};
-    use crate::mav::mission_upload::{MissionSender, SenderOutput};
     use crate::planning::vocabulary::Home;
     use std::time::Duration;
 
@@ -216,29 +215,8 @@ mod tests {
 
     /// A receiver holding `items`, uploaded the way the edge does.
     fn vehicle(items: &[MISSION_ITEM_INT_DATA]) -> MissionReceiver {
-        let now = Instant::now();
-        let mut r = MissionReceiver::new(UAV);
-        let mut s = MissionSender::new(UAV, T, items, now);
-        let mut to_vehicle: Vec<MavMessage> = s
-            .start()
-            .into_iter()
-            .filter_map(|o| match o {
-                SenderOutput::Send { msg, .. } => Some(msg),
-                SenderOutput::Finished(_) => None,
-            })
-            .collect();
-        while let Some(m) = to_vehicle.pop() {
-            for o in r.handle(now, EDGE, &m) {
-                if let Output::Send { msg, .. } = o {
-                    for so in s.handle(now, UAV, &msg) {
-                        if let SenderOutput::Send { msg, .. } = so {
-                            to_vehicle.push(msg);
-                        }
-                    }
-                }
-            }
-        }
-        assert_eq!(s.result(), Some(Ok(())));
+        let (result, r) = crate::mav::mission_upload::tests::upload_over(items, &[]);
+        assert_eq!(result, Some(Ok(())));
         r
     }
 

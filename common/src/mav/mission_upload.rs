@@ -179,7 +179,7 @@ impl MissionSender {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::mav::mission_items::{Assignment, encode};
     use crate::mav::mission_protocol::{MissionReceiver, Output};
@@ -212,8 +212,17 @@ mod tests {
     /// Runs sender and receiver against each other; `drop_nth` loses that
     /// message (counted over both directions).
     fn run(drop: &[usize]) -> (Option<Result<(), UploadError>>, MissionReceiver) {
+        upload_over(&items(), drop)
+    }
+
+    /// Uploads `items` to a fresh receiver of UAV 3, losing the messages
+    /// numbered in `drop`; the upload's result and the receiver.
+    pub(crate) fn upload_over(
+        items: &[MISSION_ITEM_INT_DATA],
+        drop: &[usize],
+    ) -> (Option<Result<(), UploadError>>, MissionReceiver) {
         let mut t = Instant::now();
-        let mut tx = MissionSender::new(UAV, MavMissionType::MAV_MISSION_TYPE_MISSION, &items(), t);
+        let mut tx = MissionSender::new(UAV, MavMissionType::MAV_MISSION_TYPE_MISSION, items, t);
         let mut rx = MissionReceiver::new(UAV);
         let mut to_rx: Vec<MavMessage> = tx
             .start()

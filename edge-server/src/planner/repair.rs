@@ -243,6 +243,19 @@ pub(crate) mod tests {
         m
     }
 
+    /// The watcher of `f` (40 m out) and the relay it sends through.
+    pub(crate) fn watcher_and_relay(f: &Formation) -> (UavPlan, u32) {
+        let watcher = f
+            .active_uavs()
+            .find(|u| u.role == Role::Watch)
+            .unwrap()
+            .clone();
+        let Some(NextHop::Uav(relay)) = watcher.next_hop else {
+            panic!("watcher 40 m out has a relay parent: {watcher:?}")
+        };
+        (watcher, relay)
+    }
+
     fn at_stations(f: &Formation, m: &Mission) -> Mission {
         let mut m = m.clone();
         for u in &mut m.uavs {
@@ -266,14 +279,7 @@ pub(crate) mod tests {
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
         assert_eq!(f.active_uavs().count(), 3);
         // The relay next to the watcher.
-        let watcher = f
-            .active_uavs()
-            .find(|u| u.role == Role::Watch)
-            .unwrap()
-            .clone();
-        let Some(NextHop::Uav(relay)) = watcher.next_hop else {
-            panic!("watcher 40 m out has a relay parent: {watcher:?}")
-        };
+        let (watcher, relay) = watcher_and_relay(&f);
         let lost_plan = f.uavs.iter().find(|u| u.id == relay).unwrap().clone();
         let survivors = without(&at_stations(&f, &m), &[relay]);
         let r = repair(&f, &survivors, &q, &[relay], &RepairOptions::default()).unwrap();
@@ -511,14 +517,7 @@ mod remaining_tests {
         let q = test_q();
         let mut m = mission(5);
         let f = plan_with(PlannerKind::Greedy, &m, &q, &MilpOptions::default()).unwrap();
-        let watcher = f
-            .active_uavs()
-            .find(|u| u.role == Role::Watch)
-            .unwrap()
-            .clone();
-        let Some(NextHop::Uav(relay)) = watcher.next_hop else {
-            panic!("the watcher has a relay: {watcher:?}")
-        };
+        let (_, relay) = super::tests::watcher_and_relay(&f);
         let hole = f.uavs.iter().find(|u| u.id == relay).unwrap().pos();
         let idle: Vec<u32> = f
             .uavs

@@ -661,7 +661,13 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
         );
         std::thread::sleep(Duration::from_millis(100)); // polling pace
     };
-    // The edge dies; the fleet keeps its assignments.
+    // The edge dies; the fleet keeps its assignments. (What the first edge
+    // pushed before, e.g. a retry, is its business: count from here.)
+    let before: BTreeMap<u32, usize> = f
+        .agents
+        .iter()
+        .map(|(id, a)| (*id, a.events_named("assignment").len()))
+        .collect();
     f.edge.kill9();
     // Whatever the dead edge had counted is in its mission record.
     let db = f.dir.path("mission.db");
@@ -746,9 +752,13 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
     );
     for (id, a) in f.agents.iter_mut() {
         assert!(a.terminate(Duration::from_secs(15)).success());
-        // Nobody was sent anything, so nobody moved.
+        // The new edge sent nobody anything, so nobody moved.
         let n = a.events_named("assignment").len();
-        assert_eq!(n, 1, "UAV {id} applied {n} assignments");
+        assert_eq!(
+            n, before[id],
+            "UAV {id} applied {n} assignments, {} before the restart",
+            before[id]
+        );
     }
     assert!(f.edge.terminate(Duration::from_secs(30)).success());
     // One report over both edges: the record's equals the last edge's.

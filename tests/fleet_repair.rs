@@ -106,8 +106,8 @@ fn start_with(
     extra: impl Fn(u32) -> Vec<String>,
 ) -> Fleet {
     let dir = TempDir::new(tag);
-    let ports: BTreeMap<u32, u16> = ids.iter().map(|&i| (i, free_port(false))).collect();
-    let (edge_data, mav) = (free_port(false), free_port(true));
+    let ports: BTreeMap<u32, u16> = ids.iter().map(|&i| (i, free_port())).collect();
+    let (edge_data, mav) = (free_port(), free_port());
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, fleet_toml(edge_data, mav, &ports)).unwrap();
     let mission = dir.path("mission.toml");

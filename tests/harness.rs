@@ -150,8 +150,24 @@ impl Daemon {
         }
     }
 
+    /// The daemon's log (stderr), preceded by its exit status if it has
+    /// already exited (a daemon that died at start-up explains a missing
+    /// event better than its log alone).
     pub fn log_text(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
+        let log = std::fs::read_to_string(&self.log).unwrap_or_default();
+        match self.exited() {
+            Some(status) => format!("[{} exited: {status}]\n{log}", self.name),
+            None => log,
+        }
+    }
+
+    /// The exit status if the process has exited (without reaping it).
+    fn exited(&self) -> Option<String> {
+        let pid = self.child.as_ref()?.id();
+        // /proc/PID/stat's third field: Z once exited and not yet reaped.
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+        let state = stat.rsplit(')').next()?.split_whitespace().next()?;
+        (state == "Z").then(|| "exited (zombie, status not yet collected)".to_string())
     }
 
     /// Sends SIGTERM and waits for the exit (killing after `timeout`).
@@ -271,21 +287,42 @@ pub fn start_edge(dir: &TempDir, extra: &[&str]) -> (Daemon, String) {
     (edge, addr)
 }
 
-/// A loopback port free right now (for configs that must name fixed ports).
-pub fn free_port(udp: bool) -> u16 {
-    if udp {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    } else {
-        std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
+/// A loopback port free right now (for configs that must name fixed ports),
+/// free for TCP and UDP alike, and never handed out twice in one test
+/// process.
+///
+/// It comes from below the kernel's ephemeral range (32768–60999 by
+/// default), so no `bind(…:0)` or outgoing `connect()` of a daemon or test
+/// can take it between this call and the daemon's own `bind`; a random
+/// start keeps parallel test processes apart, and a port some other
+/// process holds is skipped.
+pub fn free_port() -> u16 {
+    use std::collections::BTreeSet;
+    use std::sync::Mutex;
+    static GIVEN: Mutex<BTreeSet<u16>> = Mutex::new(BTreeSet::new());
+    const LOW: u16 = 20_000;
+    const SPAN: u16 = 12_000;
+    let mut given = GIVEN
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos())
+        ^ std::process::id().wrapping_mul(2_654_435_761);
+    let start = u16::try_from(seed % u32::from(SPAN)).unwrap_or(0);
+    for k in 0..SPAN {
+        let port = LOW + (start + k) % SPAN;
+        if given.contains(&port) {
+            continue;
+        }
+        let tcp = std::net::TcpListener::bind(("127.0.0.1", port));
+        let udp = std::net::UdpSocket::bind(("127.0.0.1", port));
+        if tcp.is_ok() && udp.is_ok() {
+            given.insert(port);
+            return port;
+        }
     }
+    panic!("no free loopback port in {LOW}..{}", LOW + SPAN);
 }
 
 /// The Python of the setup script's venv (pymavlink, mavsdk for interop tests).

@@ -59,7 +59,7 @@ fn agent(dir: &TempDir, fleet: &str, port: u16, extra: &[&str]) -> Daemon {
 #[test]
 fn pymavlink_ground_station_uploads_a_mission_the_agent_applies() {
     let dir = TempDir::new("interop-gcs");
-    let port = free_port(true);
+    let port = free_port();
     let fleet = repo()
         .join("config/fleet-loopback.toml")
         .display()
@@ -121,7 +121,7 @@ fn pymavlink_ground_station_uploads_a_mission_the_agent_applies() {
 #[test]
 fn signed_agent_ignores_unsigned_uploads_and_takes_signed_ones() {
     let dir = TempDir::new("interop-signed");
-    let port = free_port(true);
+    let port = free_port();
     std::fs::write(dir.path("fleet.key"), "correct horse battery staple\n").unwrap();
     let base = std::fs::read_to_string(repo().join("config/fleet-loopback.toml")).unwrap();
     let fleet = dir.path("fleet.toml");
@@ -187,7 +187,7 @@ fn plan(dir: &TempDir) -> String {
 fn push_to_vehicle(mode: &str) -> (Output, Value, Value) {
     let dir = TempDir::new(&format!("interop-vehicle-{mode}"));
     let plan = plan(&dir);
-    let port = free_port(true);
+    let port = free_port();
     let vehicle = Command::new(python())
         .args([
             script("vehicle.py"),
@@ -258,7 +258,7 @@ fn edge_reports_a_vehicle_that_refuses_the_mission() {
 #[test]
 fn agent_forwards_the_waypoint_to_an_autopilot_and_follows_it() {
     let dir = TempDir::new("interop-autopilot");
-    let (gcs_port, ap_port) = (free_port(true), free_port(true));
+    let (gcs_port, ap_port) = (free_port(), free_port());
     let fleet = repo()
         .join("config/fleet-loopback.toml")
         .display()

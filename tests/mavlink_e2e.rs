@@ -72,8 +72,8 @@ fn mission_toml() -> String {
 #[test]
 fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
     let dir = TempDir::new("mavlink-e2e");
-    let ports: BTreeMap<u32, u16> = IDS.iter().map(|&i| (i, free_port(false))).collect();
-    let (edge_data, mav) = (free_port(false), free_port(true));
+    let ports: BTreeMap<u32, u16> = IDS.iter().map(|&i| (i, free_port())).collect();
+    let (edge_data, mav) = (free_port(), free_port());
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, fleet_toml(edge_data, mav, &ports)).unwrap();
     let mission = dir.path("mission.toml");
@@ -148,7 +148,25 @@ fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
 
     let plan = edge.wait_event("plan", Duration::from_secs(90));
     let pushed = edge.wait_event("plan_pushed", Duration::from_secs(60));
-    assert_eq!(pushed["accepted"], 4, "{pushed}");
+    if pushed["accepted"] != 4 {
+        // Say which UAV the edge planned without, and why, from the logs.
+        let planned: Vec<u64> = plan["uavs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|u| u["uav"].as_u64())
+            .collect();
+        let mut logs = String::new();
+        for (id, a) in &agents {
+            if !planned.contains(&u64::from(*id)) {
+                logs += &format!("\n--- UAV {id}, not in the plan ---\n{}", a.log_text());
+            }
+        }
+        panic!(
+            "{pushed}; planned {planned:?}\n--- edge ---\n{}{logs}",
+            edge.log_text()
+        );
+    }
     assert_eq!(pushed["failed"].as_array().unwrap().len(), 0);
 
     // Every agent applied exactly its part of the plan.

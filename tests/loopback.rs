@@ -50,13 +50,27 @@ const WATCHERS: [Watcher; 2] = [
     },
 ];
 
-fn fleet_toml(quic: bool) -> String {
+/// How every hop carries its tasks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Link {
+    Tcp,
+    Quic,
+    /// TCP with TLS 1.3 and the fleet CA (`[tcp] tls = true`).
+    Tls,
+}
+
+fn fleet_toml(link: Link) -> String {
     let mut s = String::from("deadline_ms = 1000\n[edge]\ndata_addr = \"127.0.0.1:1\"\n");
-    let transport = if quic {
-        s += "[quic]\ncerts = \"certs\"\n";
-        "transport = \"quic\"\n"
-    } else {
-        ""
+    let transport = match link {
+        Link::Quic => {
+            s += "[quic]\ncerts = \"certs\"\n";
+            "transport = \"quic\"\n"
+        }
+        Link::Tls => {
+            s += "[certs]\ndir = \"certs\"\n[tcp]\ntls = true\n";
+            ""
+        }
+        Link::Tcp => "",
     };
     for relay in [1, 2] {
         s += &format!(
@@ -138,31 +152,35 @@ fn dropped_total(stats: &Value) -> u64 {
 
 #[test]
 fn two_hop_fleet_accounts_for_every_task() {
-    two_hop_fleet(false);
+    two_hop_fleet(Link::Tcp);
 }
 
 /// The same fleet and the same assertions, every hop over QUIC with mutual TLS.
 #[test]
 fn two_hop_fleet_over_quic_accounts_for_every_task() {
-    two_hop_fleet(true);
+    two_hop_fleet(Link::Quic);
 }
 
-fn two_hop_fleet(quic: bool) {
-    let dir = TempDir::new(if quic { "loopback-quic" } else { "loopback" });
-    if quic {
+/// The same fleet and the same assertions, every hop TCP with TLS 1.3.
+#[test]
+fn two_hop_fleet_over_tls_accounts_for_every_task() {
+    two_hop_fleet(Link::Tls);
+}
+
+fn two_hop_fleet(link: Link) {
+    let quic = link == Link::Quic;
+    let dir = TempDir::new(&format!("loopback-{link:?}"));
+    if link != Link::Tcp {
         make_certs(&dir);
     }
     let fleet = dir.path("fleet.toml");
-    std::fs::write(&fleet, fleet_toml(quic)).unwrap();
+    std::fs::write(&fleet, fleet_toml(link)).unwrap();
     let fleet_arg = fleet.display().to_string();
 
     let (mut edge, edge_addr) = start_edge(&dir, &["--fleet", &fleet_arg, "--max-batch", "8"]);
-    if quic {
-        assert_eq!(
-            edge.wait_event("listening", Duration::from_secs(1))["quic"],
-            true
-        );
-    }
+    let listening = edge.wait_event("listening", Duration::from_secs(1));
+    assert_eq!(listening["quic"], link != Link::Tcp, "{listening}");
+    assert_eq!(listening["tls"], link == Link::Tls, "{listening}");
 
     let agent = bin("a2uav-agent");
     let common = |id: u32, upstream: &str| -> Vec<String> {
@@ -261,14 +279,32 @@ fn two_hop_fleet(quic: bool) {
         "delivered {delivered} + dropped {dropped} != generated {generated}; stats {stats:?}"
     );
     assert_eq!(report["bad_connections"], 0);
-    if quic {
+    if link != Link::Tcp {
+        let said = if quic {
+            "QUIC connected to next hop"
+        } else {
+            "tls=true"
+        };
         for (d, s) in watchers.iter().chain(relays.iter()).zip(&stats) {
+            let log = d.log_text();
             assert!(
-                d.log_text().contains("QUIC connected to next hop"),
-                "{}",
+                log.lines()
+                    .any(|l| l.contains("connected to next hop") && l.contains(said)),
+                "{}: {log}",
                 d.name
             );
             assert!(s["sent"].as_u64().unwrap() > 0, "{}: {s}", d.name);
+        }
+    }
+    if link == Link::Tls {
+        // Both relays reached the edge over TLS, as who they are.
+        let log = edge.log_text();
+        for id in [1, 2] {
+            assert!(
+                log.lines().any(|l| l.contains("UAV connected (TLS)")
+                    && l.contains(&format!("identity=UAV {id}"))),
+                "{log}"
+            );
         }
     }
     // Relays forwarded what they received.

@@ -15,7 +15,8 @@ use std::path::Path;
 use std::time::Duration;
 
 use a2uav_common::CompressionLevel;
-use a2uav_common::wire::quic::{FleetTls, Identity, STOP_REFUSED, certs};
+use a2uav_common::wire::pki::{FleetTls, Identity, certs};
+use a2uav_common::wire::quic::STOP_REFUSED;
 use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
 use a2uav_tests::{TempDir, start_edge};
 use serde_json::Value;
@@ -101,7 +102,7 @@ async fn connect(certs: &Path, me: u32, edge: SocketAddr) -> Result<quinn::Conne
 
 #[test]
 fn bad_quic_peers_and_streams_are_refused_and_good_ones_pass() {
-    a2uav_common::wire::quic::install_crypto_provider();
+    a2uav_common::wire::pki::install_crypto_provider();
     let dir = TempDir::new("quic-bad");
     let certs_dir = dir.path("certs");
     certs::init(&certs_dir, 30).unwrap();
@@ -189,7 +190,7 @@ fn bad_quic_peers_and_streams_are_refused_and_good_ones_pass() {
     assert!(report["per_uav"].get("4").is_none(), "{report}");
     // Each refusal once, by reason.
     assert_eq!(
-        report["quic_refusals"],
+        report["refusals"],
         serde_json::json!({"handshake": 2, "too_long": 1, "malformed": 1, "wrong_origin": 1}),
         "{report}"
     );

@@ -26,9 +26,16 @@ pub struct Fleet {
     /// The MAVLink control plane; without it the routing above is static.
     #[serde(default)]
     pub mavlink: Option<MavlinkSection>,
-    /// QUIC with mutual TLS; without it every link is TCP.
+    /// QUIC with mutual TLS. Its `certs` names the certificate folder in
+    /// files written before `[certs]` existed.
     #[serde(default)]
     pub quic: Option<QuicSection>,
+    /// The fleet's certificate folder, for QUIC and TLS on TCP.
+    #[serde(default)]
+    pub certs: Option<CertsSection>,
+    /// The TCP data plane: `tls = true` authenticates every hop.
+    #[serde(default)]
+    pub tcp: Option<TcpSection>,
     #[serde(rename = "uav")]
     pub uavs: Vec<UavEntry>,
 }
@@ -53,13 +60,34 @@ pub struct MavlinkSection {
     pub signing_key_file: Option<std::path::PathBuf>,
 }
 
-/// `[quic]`: where the fleet's certificates are.
+/// `[quic]`: the older place of the certificate folder (`certs = "DIR"`);
+/// `[certs] dir` says the same for both transports.
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct QuicSection {
     /// Folder with `ca.pem` and each node's `edge|uav-N.pem/.key`
     /// (relative to the fleet file; written by `a2uav-edge certs`).
     pub certs: std::path::PathBuf,
+}
+
+/// `[certs]`: the fleet CA's folder, used by QUIC and by TLS on TCP.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CertsSection {
+    /// Folder with `ca.pem`, each node's `edge|uav-N.pem/.key` and, once a
+    /// certificate is revoked, `crl.pem` (relative to the fleet file;
+    /// written by `a2uav-edge certs`).
+    pub dir: std::path::PathBuf,
+}
+
+/// `[tcp]`: the TCP data plane.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TcpSection {
+    /// TLS 1.3 with the fleet CA on every TCP hop (needs `[certs] dir`).
+    /// Off: plain TCP, unauthenticated (the daemons warn at start-up).
+    #[serde(default)]
+    pub tls: bool,
 }
 
 /// A path from the fleet file: relative paths are relative to its folder.
@@ -74,10 +102,20 @@ pub fn beside_fleet(fleet_path: &std::path::Path, p: &std::path::Path) -> std::p
     }
 }
 
-impl QuicSection {
-    /// The certificate folder.
-    pub fn dir(&self, fleet_path: &std::path::Path) -> std::path::PathBuf {
-        beside_fleet(fleet_path, &self.certs)
+impl Fleet {
+    /// The certificate folder (`[certs] dir`, or the older `[quic] certs`),
+    /// relative paths resolved against the fleet file's folder.
+    pub fn certs_dir(&self, fleet_path: &std::path::Path) -> Option<std::path::PathBuf> {
+        self.certs
+            .as_ref()
+            .map(|c| &c.dir)
+            .or(self.quic.as_ref().map(|q| &q.certs))
+            .map(|d| beside_fleet(fleet_path, d))
+    }
+
+    /// Whether every TCP hop runs TLS.
+    pub fn tcp_tls(&self) -> bool {
+        self.tcp.as_ref().is_some_and(|t| t.tls)
     }
 }
 
@@ -194,7 +232,14 @@ impl Validate for Fleet {
                 ));
             }
         }
-        if self.quic.is_none() {
+        if self.quic.is_some() && self.certs.is_some() {
+            return Err(FieldError::new(
+                "quic.certs",
+                "the certificate folder is given twice ([quic] certs and [certs] dir): keep [certs] dir and remove [quic]",
+            ));
+        }
+        let has_certs = self.quic.is_some() || self.certs.is_some();
+        if !has_certs {
             if let Some((i, _)) = self
                 .uavs
                 .iter()
@@ -203,7 +248,13 @@ impl Validate for Fleet {
             {
                 return Err(FieldError::new(
                     format!("uav[{i}].transport"),
-                    "`quic` needs a [quic] section with `certs = \"DIR\"`",
+                    "`quic` needs the fleet's certificates: a [certs] section with `dir = \"DIR\"` (see `a2uav-edge certs`)",
+                ));
+            }
+            if self.tcp_tls() {
+                return Err(FieldError::new(
+                    "tcp.tls",
+                    "`tls = true` needs the fleet's certificates: a [certs] section with `dir = \"DIR\"` (see `a2uav-edge certs`)",
                 ));
             }
         }

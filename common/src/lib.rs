@@ -78,10 +78,15 @@ pub mod mav {
 
 /// The task data plane: frames, connections, QUIC.
 pub mod wire {
+    pub mod admission;
     #[cfg(feature = "tokio")]
     pub mod connection;
     #[cfg(feature = "tokio")]
+    pub mod pki;
+    #[cfg(feature = "tokio")]
     pub mod quic;
+    #[cfg(feature = "tokio")]
+    pub mod tls;
     pub mod uav_to_edge;
 }
 

@@ -90,6 +90,7 @@ fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
             record: None,
             drain: Duration::from_secs(5),
             tls: None,
+            tcp_tls: None,
             fleet_tree: None,
         };
         let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();

@@ -6,7 +6,9 @@ use std::time::Duration;
 use a2uav_common::config::{ConfigError, FieldError, Validate, load_toml};
 use a2uav_common::fleet::Fleet;
 use a2uav_common::planning::deadline::DeadlineMode;
-use a2uav_common::wire::quic::{FleetTls, Identity, Routes};
+use a2uav_common::wire::admission::Routes;
+use a2uav_common::wire::pki::{FleetTls, Identity};
+use a2uav_common::wire::tls::TcpTls;
 use a2uav_common::wire::uav_to_edge::Limits;
 use clap::Args;
 use serde::Deserialize;
@@ -142,6 +144,9 @@ pub struct ServeConfig {
     pub drain: Duration,
     /// The edge's certificate and the fleet CA: also serve QUIC (same port, UDP).
     pub tls: Option<FleetTls>,
+    /// TLS on the TCP listener (`[tcp] tls = true` in the fleet file);
+    /// `None`: plain TCP, unauthenticated.
+    pub tcp_tls: Option<TcpTls>,
     /// The fleet file's tree (UAV → next hop), the routes QUIC peers are
     /// checked against until a plan says otherwise; `None` without a fleet.
     pub fleet_tree: Option<Vec<(u32, a2uav_common::planning::vocabulary::NextHop)>>,
@@ -181,23 +186,29 @@ impl ServeConfig {
             None => None,
         };
         let fleet_deadline = fleet.as_ref().map(|f| f.deadline_ms);
-        let (tls, fleet_tree) = match (&fleet, &s.fleet) {
-            (Some(f), Some(path)) => {
-                let tls = match &f.quic {
-                    Some(q) => {
-                        Some(FleetTls::load(&q.dir(path), Identity::Edge).map_err(|e| {
-                            anyhow::anyhow!("{}: [quic] certs: {e}", path.display())
-                        })?)
-                    }
-                    None => None,
-                };
-                (
-                    tls,
-                    Some(f.uavs.iter().map(|u| (u.id, u.next_hop)).collect()),
-                )
-            }
-            _ => (None, None),
-        };
+        let (tls, fleet_tree) =
+            match (&fleet, &s.fleet) {
+                (Some(f), Some(path)) => {
+                    let tls = match f.certs_dir(path) {
+                        Some(dir) => Some(FleetTls::load(&dir, Identity::Edge).map_err(|e| {
+                            anyhow::anyhow!("{}: [certs] dir: {e}", path.display())
+                        })?),
+                        None => None,
+                    };
+                    let tcp_tls = match (&tls, f.tcp_tls()) {
+                        (Some(t), true) => Some(TcpTls::new(t).map_err(|e| {
+                            anyhow::anyhow!("{}: [certs] dir: {e}", path.display())
+                        })?),
+                        _ => None,
+                    };
+                    (
+                        (tls, tcp_tls),
+                        Some(f.uavs.iter().map(|u| (u.id, u.next_hop)).collect()),
+                    )
+                }
+                _ => ((None, None), None),
+            };
+        let (tls, tcp_tls) = tls;
         let deadline_ms = s.deadline_ms.or(fleet_deadline).ok_or_else(|| {
             anyhow::anyhow!(
                 "no deadline: pass --deadline-ms, set `deadline_ms` in edge.toml, or give --fleet"
@@ -220,6 +231,7 @@ impl ServeConfig {
             record: None,
             drain: Duration::from_millis(s.drain_timeout_ms.unwrap_or(2000)),
             tls,
+            tcp_tls,
             fleet_tree,
         })
     }

@@ -329,7 +329,7 @@ async fn adopt(
     plan: &mut Plan,
     new: Plan,
     changed: &[u32],
-    routes: &a2uav_common::wire::quic::Routes,
+    routes: &a2uav_common::wire::admission::Routes,
 ) -> Result<Vec<u32>, OrchestrateError> {
     let hops = |f: &Formation| -> Vec<(u32, NextHop)> {
         f.uavs
@@ -362,7 +362,7 @@ async fn repair_after(
     plan: &mut Plan,
     mut lost: Vec<u32>,
     opts: &crate::planner::repair::RepairOptions,
-    routes: &a2uav_common::wire::quic::Routes,
+    routes: &a2uav_common::wire::admission::Routes,
 ) -> Result<(), OrchestrateError> {
     // Each round removes at least one UAV from the plan's fleet: it ends.
     while !lost.is_empty() {
@@ -505,7 +505,7 @@ async fn send_home(
     m: &MissionServe,
     plan: &mut Plan,
     low: Vec<(u32, f64, f64)>,
-    routes: &a2uav_common::wire::quic::Routes,
+    routes: &a2uav_common::wire::admission::Routes,
 ) -> Result<(), OrchestrateError> {
     for (uav, left, need) in &low {
         warn!(
@@ -572,7 +572,7 @@ async fn operate(
     m: &MissionServe,
     plan: &mut Plan,
     command: &crate::mission_edit::OperatorCommand,
-    routes: &a2uav_common::wire::quic::Routes,
+    routes: &a2uav_common::wire::admission::Routes,
 ) -> Result<serde_json::Value, OrchestrateError> {
     use crate::mission_edit::{Edit, apply};
     let status = |plan: &Plan| {
@@ -650,7 +650,7 @@ async fn keep_formation(
     ctl: &mut Running,
     m: &MissionServe,
     mut plan: Plan,
-    routes: &a2uav_common::wire::quic::Routes,
+    routes: &a2uav_common::wire::admission::Routes,
     mut operator: mpsc::Receiver<crate::operator::Request>,
 ) -> Result<(), OrchestrateError> {
     let mut energy_tick = tokio::time::interval(Duration::from_secs(1));

@@ -25,7 +25,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use a2uav_common::clock::now_us;
 use a2uav_common::planning::deadline::DeadlineMode;
-use a2uav_common::wire::quic::Refusal;
+use a2uav_common::wire::admission::Refusal;
 use rusqlite::{Connection, OpenFlags, OptionalExtension, params};
 use serde::Serialize;
 use serde_json::Value;
@@ -444,7 +444,7 @@ fn replay(
         match why.map_err(&e)? {
             None => acc.bad_connection(),
             Some(s) => match serde_json::from_value::<Refusal>(Value::String(s.clone())) {
-                Ok(r) => acc.quic_refused(r),
+                Ok(r) => acc.refused(r),
                 Err(_) => {
                     return Err(RecordError::Foreign {
                         path: path.to_path_buf(),

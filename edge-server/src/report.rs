@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use a2uav_common::planning::deadline::{DeadlineMode, on_time};
-use a2uav_common::wire::quic::Refusal;
+use a2uav_common::wire::admission::Refusal;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
@@ -119,7 +119,7 @@ pub struct Accounting {
     arrival: Histogram<u64>,
     completion: Histogram<u64>,
     bad_connections: u64,
-    quic_refusals: BTreeMap<Refusal, u64>,
+    refusals: BTreeMap<Refusal, u64>,
     sequences: BTreeMap<u32, Sequence>,
 }
 
@@ -152,10 +152,11 @@ pub struct Report {
     /// Creation → end of inference.
     pub completion_latency: Latency,
     /// Connections closed because the peer sent a malformed frame, plus
-    /// QUIC handshakes and streams refused.
+    /// QUIC handshakes and streams and TLS connections refused.
     pub bad_connections: u64,
-    /// The QUIC refusals among those, by reason (`too_long`, `handshake`, …).
-    pub quic_refusals: BTreeMap<Refusal, u64>,
+    /// The QUIC and TLS refusals among those, by reason (`too_long`,
+    /// `handshake`, `revoked`, `slow_handshake`, `wrong_origin`, …).
+    pub refusals: BTreeMap<Refusal, u64>,
     /// Per origin UAV: task ids received and missing ([`Sequence`]).
     pub sequences: BTreeMap<u32, Sequence>,
 }
@@ -177,7 +178,7 @@ impl Accounting {
             arrival: hist(),
             completion: hist(),
             bad_connections: 0,
-            quic_refusals: BTreeMap::new(),
+            refusals: BTreeMap::new(),
             sequences: BTreeMap::new(),
         }
     }
@@ -214,10 +215,10 @@ impl Accounting {
         self.bad_connections += 1;
     }
 
-    /// A QUIC handshake or stream refused (see [`Refusal`]).
-    pub fn quic_refused(&mut self, why: Refusal) {
+    /// A QUIC handshake or stream, or a TLS connection, refused (see [`Refusal`]).
+    pub fn refused(&mut self, why: Refusal) {
         self.bad_connections += 1;
-        *self.quic_refusals.entry(why).or_default() += 1;
+        *self.refusals.entry(why).or_default() += 1;
     }
 
     pub fn report(&self) -> Report {
@@ -232,7 +233,7 @@ impl Accounting {
             arrival_latency: summarize(&self.arrival),
             completion_latency: summarize(&self.completion),
             bad_connections: self.bad_connections,
-            quic_refusals: self.quic_refusals.clone(),
+            refusals: self.refusals.clone(),
             sequences: self.sequences.clone(),
         }
     }
@@ -304,13 +305,13 @@ impl Report {
         if self.bad_connections > 0 {
             let _ = writeln!(s, "bad connections closed: {}", self.bad_connections);
         }
-        if !self.quic_refusals.is_empty() {
+        if !self.refusals.is_empty() {
             let by: Vec<String> = self
-                .quic_refusals
+                .refusals
                 .iter()
                 .map(|(why, n)| format!("{why} {n}"))
                 .collect();
-            let _ = writeln!(s, "QUIC refusals: {}", by.join(", "));
+            let _ = writeln!(s, "refused (QUIC, TLS): {}", by.join(", "));
         }
         s
     }

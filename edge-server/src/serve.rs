@@ -17,7 +17,8 @@ use a2uav_common::events::emit;
 use a2uav_common::wire::connection::FrameReader;
 use a2uav_common::wire::uav_to_edge::{Limits, TaskHeader, decode};
 use serde_json::json;
-use tokio::net::{TcpListener, TcpStream};
+use tokio::io::AsyncRead;
+use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 use tracing::{debug, info, warn};
@@ -27,7 +28,10 @@ use crate::config::ServeConfig;
 use crate::record::{self, SharedRecord};
 use crate::report::{Accounting, Outcome, Report};
 use a2uav_common::mav::timesync::ClockOffsets;
+use a2uav_common::wire::admission::Routes;
+use a2uav_common::wire::pki::Identity;
 use a2uav_common::wire::quic::{OnRefused, QuicFrame, receive};
+use a2uav_common::wire::tls::admit;
 
 /// A task waiting for inference.
 #[derive(Debug)]
@@ -83,9 +87,9 @@ impl Ledger {
         self.acc().bad_connection();
     }
 
-    fn quic_refused(&self, why: a2uav_common::wire::quic::Refusal) {
+    fn refused(&self, why: a2uav_common::wire::admission::Refusal) {
         self.write(|r| r.refusal(Some(why)));
-        self.acc().quic_refused(why);
+        self.acc().refused(why);
     }
 
     fn report(&self) -> Report {
@@ -206,14 +210,17 @@ pub async fn run(
     ));
     let refused: OnRefused = {
         let acc = accounting.clone();
-        Arc::new(move |why| acc.quic_refused(why))
+        Arc::new(move |why| acc.refused(why))
     };
     accounting.write(record::MissionRecord::serving);
     emit(
         "listening",
-        json!({ "data_addr": local.to_string(), "quic": quic.is_some() }),
+        json!({ "data_addr": local.to_string(), "quic": quic.is_some(), "tls": cfg.tcp_tls.is_some() }),
     );
-    info!(listen = %local, model = %cfg.model.display(), workers = cfg.workers, "edge ready");
+    info!(listen = %local, model = %cfg.model.display(), workers = cfg.workers, tls = cfg.tcp_tls.is_some(), "edge ready");
+    if cfg.tcp_tls.is_none() {
+        warn!(listen = %local, "TCP task listener is plain TCP: unauthenticated, anyone who reaches it can send tasks (set `[tcp] tls = true` in the fleet file)");
+    }
     a2uav_common::daemon::notify_ready();
 
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -224,7 +231,26 @@ pub async fn run(
             r = listener.accept() => match r {
                 Ok((stream, peer)) => {
                     let _ = stream.set_nodelay(true);
-                    conns.spawn(connection(stream, peer, cfg.limits, shared.clocks.clone(), job_tx.clone(), accounting.clone(), stop_rx.clone()));
+                    let (limits, clocks, jobs, acc, stop) = (cfg.limits, shared.clocks.clone(), job_tx.clone(), accounting.clone(), stop_rx.clone());
+                    match &cfg.tcp_tls {
+                        None => {
+                            conns.spawn(connection(stream, peer, None, limits, clocks, jobs, acc, stop));
+                        }
+                        Some(tls) => {
+                            let (tls, routes) = (tls.clone(), shared.routes.clone());
+                            conns.spawn(async move {
+                                match tls.accept(stream).await {
+                                    Ok((s, id)) => {
+                                        connection(s, peer, Some((id, routes)), limits, clocks, jobs, acc, stop).await;
+                                    }
+                                    Err(r) => {
+                                        warn!(%peer, why = %r.why, error = %r.detail, "TLS connection refused");
+                                        acc.refused(r.why);
+                                    }
+                                }
+                            });
+                        }
+                    }
                 }
                 Err(e) => warn!(error = %e, "accept failed"),
             },
@@ -332,16 +358,23 @@ async fn quic_frames(
     }
 }
 
-async fn connection(
-    stream: TcpStream,
+/// One UAV's TCP connection (plain, or TLS with the peer's identity and the
+/// routes its frames are checked against).
+#[allow(clippy::too_many_arguments)]
+async fn connection<S: AsyncRead + Unpin>(
+    stream: S,
     peer: SocketAddr,
+    authenticated: Option<(Identity, Routes)>,
     limits: Limits,
     clocks: ClockOffsets,
     jobs: mpsc::Sender<Job>,
     accounting: SharedAccounting,
     mut stop: watch::Receiver<bool>,
 ) {
-    info!(%peer, "UAV connected");
+    match &authenticated {
+        Some((id, _)) => info!(%peer, identity = %id, "UAV connected (TLS)"),
+        None => info!(%peer, "UAV connected"),
+    }
     let mut reader = FrameReader::new(stream, limits);
     loop {
         let next = tokio::select! {
@@ -351,6 +384,13 @@ async fn connection(
         match next {
             Ok(Some(frame)) => {
                 let arrival_us = now_us();
+                if let Some((id, routes)) = &authenticated {
+                    if let Err(r) = admit(routes, *id, &frame) {
+                        warn!(%peer, identity = %id, why = %r.why, error = %r.detail, "frame refused; closing connection");
+                        accounting.refused(r.why);
+                        return;
+                    }
+                }
                 match decode(&frame, &limits) {
                     Ok(task) => {
                         debug!(%peer, origin = task.header.origin_uav, id = task.header.task_id, "task");

@@ -58,6 +58,7 @@ async fn start_relay(upstream: String) -> String {
     let cfg = UplinkConfig {
         deadline_us: 60_000_000,
         flush: Duration::from_secs(1),
+        tls: None,
     };
     // The next hop never changes here; a dropped sender means "keep it".
     let (_, up_rx) = watch::channel(Upstream {
@@ -69,6 +70,7 @@ async fn start_relay(upstream: String) -> String {
         listener,
         tx,
         Limits::default(),
+        None,
         stop_rx,
         stats,
     ));

@@ -19,8 +19,10 @@ use a2uav_agent::uplink_quic;
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
 use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::wire::admission::Routes;
 use a2uav_common::wire::connection::FrameReader;
-use a2uav_common::wire::quic::{FleetTls, Identity, OnRefused, QuicFrame, Routes, certs, receive};
+use a2uav_common::wire::pki::{FleetTls, Identity, certs};
+use a2uav_common::wire::quic::{OnRefused, QuicFrame, receive};
 use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode, peek_route};
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
@@ -131,6 +133,7 @@ fn uplink_to(kind: Kind, me: u32, to: SocketAddr, hop: NextHop) -> mpsc::Sender<
     let cfg = UplinkConfig {
         deadline_us: 60_000_000,
         flush: Duration::from_secs(1),
+        tls: None,
     };
     let stats = StatsHandle::default();
     match kind {
@@ -155,7 +158,14 @@ async fn relay_to(kind: Kind, to: SocketAddr) -> SocketAddr {
         Kind::Tcp => {
             let l = TcpListener::bind("127.0.0.1:0").await.expect("bind");
             let addr = l.local_addr().expect("addr");
-            tokio::spawn(relay::accept(l, tx, Limits::default(), stop_rx, stats));
+            tokio::spawn(relay::accept(
+                l,
+                tx,
+                Limits::default(),
+                None,
+                stop_rx,
+                stats,
+            ));
             addr
         }
         Kind::Quic => {

@@ -12,7 +12,8 @@ use a2uav_common::fleet::{Fleet, MavlinkSection, Transport, UavEntry};
 use a2uav_common::mav::mavlink_link::{Endpoint, SigningKey};
 use a2uav_common::planning::mission::Mission;
 use a2uav_common::planning::vocabulary::{Home, NextHop, Role};
-use a2uav_common::wire::quic::{FleetTls, Identity};
+use a2uav_common::wire::pki::{FleetTls, Identity};
+use a2uav_common::wire::tls::TcpTls;
 
 use crate::control::ControlConfig;
 use crate::flight::EnergyModel;
@@ -251,8 +252,12 @@ pub struct AgentConfig {
     /// The next hop the fleet file (or --upstream) implies, for QUIC's server name.
     pub upstream_hop: NextHop,
     pub transport: Transport,
-    /// This UAV's certificate and the fleet CA, when the fleet has `[quic]`.
+    /// This UAV's certificate and the fleet CA, when the fleet names its
+    /// certificate folder (`[certs] dir`).
     pub tls: Option<FleetTls>,
+    /// TLS on the TCP hops (`[tcp] tls = true`): the relay listener and the
+    /// TCP uplink; `None`: plain TCP.
+    pub tcp_tls: Option<TcpTls>,
 }
 
 /// A configuration that cannot run.
@@ -315,18 +320,25 @@ impl AgentConfig {
         scenario_names.push(a2uav_common::planning::scenario::ALL.to_string());
         let control = control_config(&s, &fleet, &fleet_path, id, mission.as_ref())?;
         let transport = s.transport.unwrap_or(entry.transport);
-        let tls = match &fleet.quic {
-            Some(q) => Some(
-                FleetTls::load(&q.dir(&fleet_path), Identity::Uav(id))
-                    .map_err(|e| AgentConfigError::Missing(format!("[quic] certs: {e}")))?,
+        let tls = match fleet.certs_dir(&fleet_path) {
+            Some(dir) => Some(
+                FleetTls::load(&dir, Identity::Uav(id))
+                    .map_err(|e| AgentConfigError::Missing(format!("[certs] dir: {e}")))?,
             ),
             None if transport == Transport::Quic => {
                 return Err(AgentConfigError::Missing(format!(
-                    "{}: `--transport quic` needs a [quic] section with `certs = \"DIR\"`",
+                    "{}: `--transport quic` needs the fleet's certificates: a [certs] section with `dir = \"DIR\"`",
                     fleet_path.display()
                 )));
             }
             None => None,
+        };
+        let tcp_tls = match (&tls, fleet.tcp_tls()) {
+            (Some(t), true) => Some(
+                TcpTls::new(t)
+                    .map_err(|e| AgentConfigError::Missing(format!("[certs] dir: {e}")))?,
+            ),
+            _ => None,
         };
         let source = match &s.dataset {
             Some(folder) if entry.role == Role::Watch || control.is_some() => SourceSpec::Dataset {
@@ -365,6 +377,7 @@ impl AgentConfig {
             upstream_hop: entry.next_hop,
             transport,
             tls,
+            tcp_tls,
             entry,
             fleet,
         })

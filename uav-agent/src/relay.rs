@@ -4,15 +4,25 @@
 //! A child that sends garbage, an oversized length or an unknown version is
 //! logged by address and disconnected; the listener and every other child
 //! keep going. Frames accepted before the bad one stay queued.
+//!
+//! With `[tcp] tls = true` a child must first complete a TLS 1.3 handshake
+//! with a fleet certificate (bounded in time) and may then relay only
+//! frames whose origin routes through it ([`a2uav_common::wire::tls`]);
+//! a frame keeps its origin, so a relay cannot mint tasks for another UAV.
 
 use std::net::SocketAddr;
 
-use a2uav_common::wire::connection::FrameReader;
 use std::sync::Arc;
 
-use a2uav_common::wire::quic::{OnRefused, QuicFrame, Routes, receive};
+use a2uav_common::wire::connection::FrameReader;
+use a2uav_common::wire::pki::Identity;
+use a2uav_common::wire::tls::{TcpTls, admit};
+use tokio::io::AsyncRead;
+
+use a2uav_common::wire::admission::Routes;
+use a2uav_common::wire::quic::{OnRefused, QuicFrame, receive};
 use a2uav_common::wire::uav_to_edge::{Limits, peek_route};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 use tracing::{debug, info, warn};
@@ -26,6 +36,7 @@ pub async fn accept(
     listener: TcpListener,
     tx: mpsc::Sender<QueuedTask>,
     limits: Limits,
+    tls: Option<(TcpTls, Routes)>,
     mut stop: watch::Receiver<bool>,
     stats: StatsHandle,
 ) -> JoinSet<()> {
@@ -35,7 +46,23 @@ pub async fn accept(
             r = listener.accept() => match r {
                 Ok((stream, peer)) => {
                     let _ = stream.set_nodelay(true);
-                    readers.spawn(read_child(stream, peer, tx.clone(), limits, stats.clone()));
+                    let (tx, stats) = (tx.clone(), stats.clone());
+                    match tls.clone() {
+                        None => {
+                            readers.spawn(read_child(stream, peer, None, tx, limits, stats));
+                        }
+                        Some((t, routes)) => {
+                            readers.spawn(async move {
+                                match t.accept(stream).await {
+                                    Ok((s, id)) => read_child(s, peer, Some((id, routes)), tx, limits, stats).await,
+                                    Err(r) => {
+                                        warn!(%peer, why = %r.why, error = %r.detail, "TLS child refused");
+                                        stats.update(|s| s.bad_child_connections += 1);
+                                    }
+                                }
+                            });
+                        }
+                    }
                 }
                 Err(e) => warn!(error = %e, "accept failed"),
             },
@@ -97,18 +124,29 @@ pub async fn accept_quic(
     readers
 }
 
-async fn read_child(
-    stream: TcpStream,
+async fn read_child<S: AsyncRead + Unpin>(
+    stream: S,
     peer: SocketAddr,
+    authenticated: Option<(Identity, Routes)>,
     tx: mpsc::Sender<QueuedTask>,
     limits: Limits,
     stats: StatsHandle,
 ) {
-    info!(%peer, "child connected");
+    match &authenticated {
+        Some((id, _)) => info!(%peer, identity = %id, "child connected (TLS)"),
+        None => info!(%peer, "child connected"),
+    }
     let mut reader = FrameReader::new(stream, limits);
     loop {
         match reader.next_frame().await {
             Ok(Some(frame)) => {
+                if let Some((id, routes)) = &authenticated {
+                    if let Err(r) = admit(routes, *id, &frame) {
+                        warn!(%peer, identity = %id, why = %r.why, error = %r.detail, "frame refused; closing child connection");
+                        stats.update(|s| s.bad_child_connections += 1);
+                        return;
+                    }
+                }
                 let Some((origin, task_id, created_us)) = peek_route(&frame) else {
                     continue;
                 };

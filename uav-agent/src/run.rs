@@ -28,7 +28,7 @@ use crate::uplink::{self, UplinkConfig, Upstream};
 use crate::uplink_quic;
 use a2uav_common::events::emit;
 use a2uav_common::fleet::Transport;
-use a2uav_common::wire::quic::Routes;
+use a2uav_common::wire::admission::Routes;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -201,6 +201,7 @@ pub async fn run(
     let ucfg = UplinkConfig {
         deadline_us: cfg.deadline_us,
         flush: cfg.flush,
+        tls: cfg.tcp_tls.clone(),
     };
     let uplink = match (cfg.transport, &cfg.tls) {
         (Transport::Quic, Some(tls)) => tokio::spawn(uplink_quic::run(
@@ -213,10 +214,24 @@ pub async fn run(
         )),
         _ => tokio::spawn(uplink::run(ucfg, up_rx, rx, stop_rx.clone(), stats.clone())),
     };
+    // The routes a child's frames are checked against: the fleet tree, or
+    // with plans over MAVLink (the other UAVs' next hops unknown here) the
+    // fleet's members, leaving the full check to the edge.
+    let routes = || {
+        if cfg.control.is_some() {
+            Routes::members(cfg.fleet.uavs.iter().map(|u| u.id))
+        } else {
+            Routes::tree(cfg.fleet.uavs.iter().map(|u| (u.id, u.next_hop)))
+        }
+    };
+    if cfg.tcp_tls.is_none() && cfg.transport == Transport::Tcp {
+        warn!(listen = %local, "relay listener and uplink are plain TCP: unauthenticated (set `[tcp] tls = true` in the fleet file)");
+    }
     let relay = tokio::spawn(relay::accept(
         listener,
         tx.clone(),
         cfg.limits,
+        cfg.tcp_tls.clone().map(|t| (t, routes())),
         stop_rx.clone(),
         stats.clone(),
     ));
@@ -230,16 +245,11 @@ pub async fn run(
                 addr: format!("{local} (UDP, QUIC)"),
                 source,
             })?;
-            let routes = if cfg.control.is_some() {
-                Routes::members(cfg.fleet.uavs.iter().map(|u| u.id))
-            } else {
-                Routes::tree(cfg.fleet.uavs.iter().map(|u| (u.id, u.next_hop)))
-            };
             Some(tokio::spawn(relay::accept_quic(
                 ep,
                 tx.clone(),
                 cfg.limits,
-                routes,
+                routes(),
                 stop_rx.clone(),
                 stats.clone(),
             )))

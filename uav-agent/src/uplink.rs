@@ -6,12 +6,18 @@
 //! instead of growing memory; a task whose deadline Δ has passed by the
 //! time it reaches the head is dropped and counted, because sending it
 //! would only spend bandwidth other tasks could still use.
+//!
+//! With `[tcp] tls = true` the connection is TLS 1.3 with the fleet CA
+//! ([`a2uav_common::wire::tls`]), and the next hop must present the
+//! certificate of the UAV (or edge) the plan names.
 
 use std::time::Duration;
 
 use a2uav_common::planning::deadline::on_time;
 use a2uav_common::planning::vocabulary::NextHop;
-use tokio::io::AsyncWriteExt;
+use a2uav_common::wire::pki::Identity;
+use a2uav_common::wire::tls::TcpTls;
+use tokio::io::{AsyncWrite, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::{mpsc, watch};
 use tokio::time::{Instant, sleep_until, timeout};
@@ -74,6 +80,29 @@ pub struct UplinkConfig {
     pub deadline_us: u64,
     /// How long to keep sending after shutdown begins.
     pub flush: Duration,
+    /// TLS on the TCP connection; `None`: plain TCP.
+    pub tls: Option<TcpTls>,
+}
+
+/// The connection to the next hop, plain or TLS.
+type Conn = Box<dyn AsyncWrite + Unpin + Send>;
+
+/// Who the next hop's certificate must name.
+fn identity(hop: NextHop) -> Identity {
+    match hop {
+        NextHop::Edge => Identity::Edge,
+        NextHop::Uav(n) => Identity::Uav(n),
+    }
+}
+
+/// Connects to `target` (and, with TLS, authenticates it as `hop`).
+async fn connect(target: &str, hop: NextHop, tls: Option<&TcpTls>) -> std::io::Result<Conn> {
+    let s = TcpStream::connect(target).await?;
+    let _ = s.set_nodelay(true);
+    Ok(match tls {
+        None => Box::new(s),
+        Some(t) => Box::new(t.connect(s, identity(hop)).await?),
+    })
 }
 
 /// Sends queued frames to `upstream` (`host:port` of the next hop's task
@@ -88,7 +117,7 @@ pub async fn run(
     mut stop: watch::Receiver<bool>,
     stats: StatsHandle,
 ) {
-    let mut conn: Option<TcpStream> = None;
+    let mut conn: Option<Conn> = None;
     let Upstream {
         addr: mut target,
         mut hop,
@@ -125,16 +154,25 @@ pub async fn run(
                 continue 'tasks;
             }
             if conn.is_none() {
-                match timeout(Duration::from_secs(2), TcpStream::connect(&target)).await {
+                match timeout(
+                    Duration::from_secs(2),
+                    connect(&target, hop, cfg.tls.as_ref()),
+                )
+                .await
+                {
                     Ok(Ok(s)) => {
-                        let _ = s.set_nodelay(true);
-                        info!(upstream = %target, "connected to next hop");
+                        info!(upstream = %target, tls = cfg.tls.is_some(), "connected to next hop");
                         backoff.reset();
                         conn = Some(s);
                     }
                     Ok(Err(e)) => {
                         let d = backoff.next_delay();
-                        debug!(upstream = %target, error = %e, retry_in = ?d, "next hop unreachable");
+                        if e.kind() == std::io::ErrorKind::ConnectionRefused {
+                            debug!(upstream = %target, error = %e, retry_in = ?d, "next hop unreachable");
+                        } else {
+                            // A TLS failure (wrong certificate, revoked) is worth a line.
+                            warn!(upstream = %target, error = %e, retry_in = ?d, "cannot connect to the next hop");
+                        }
                         if Instant::now() + d >= hard_stop {
                             stats.drop_task(DropReason::Shutdown, Some(task.origin));
                             break 'tasks;
@@ -151,8 +189,13 @@ pub async fn run(
             let Some(stream) = conn.as_mut() else {
                 continue;
             };
+            // TLS may hold the record's tail until flushed.
+            let send = async {
+                stream.write_all(&task.frame).await?;
+                stream.flush().await
+            };
             let wrote = tokio::select! {
-                r = stream.write_all(&task.frame) => Some(r),
+                r = send => Some(r),
                 () = sleep_until(hard_stop) => None,
             };
             match wrote {

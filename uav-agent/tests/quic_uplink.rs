@@ -15,7 +15,9 @@ use a2uav_agent::uplink_quic;
 use a2uav_common::CompressionLevel;
 use a2uav_common::clock::now_us;
 use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::wire::quic::{FleetTls, Identity, OnRefused, Routes, certs, receive};
+use a2uav_common::wire::admission::Routes;
+use a2uav_common::wire::pki::{FleetTls, Identity, certs};
+use a2uav_common::wire::quic::{OnRefused, receive};
 use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode};
 use tokio::sync::{mpsc, watch};
 
@@ -123,6 +125,7 @@ async fn run(peer: Peer) -> (a2uav_agent::stats::AgentStats, usize) {
             60_000_000
         },
         flush: Duration::from_secs(2),
+        tls: None,
     };
     let tls = FleetTls::load(&dir, Identity::Uav(2)).unwrap();
     let up = tokio::spawn(uplink_quic::run(

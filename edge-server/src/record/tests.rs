@@ -64,7 +64,7 @@ fn a_record_read_back_gives_the_live_report() {
     r.refusal(None);
     live.bad_connection();
     r.refusal(Some(Refusal::WrongOrigin));
-    live.quic_refused(Refusal::WrongOrigin);
+    live.refused(Refusal::WrongOrigin);
     r.event("plan_pushed", &serde_json::json!({ "accepted": 4 }));
     r.event("report_snapshot", &serde_json::json!({ "big": true }));
     assert_eq!(r.failed_writes(), 0);
@@ -74,7 +74,7 @@ fn a_record_read_back_gives_the_live_report() {
     assert_eq!(got.report, live.report());
     assert_eq!(got.report.overall.accomplished, 1);
     assert_eq!(got.report.sequences[&2].missing, 1);
-    assert_eq!(got.report.quic_refusals[&Refusal::WrongOrigin], 1);
+    assert_eq!(got.report.refusals[&Refusal::WrongOrigin], 1);
     assert_eq!(got.report.bad_connections, 2);
     // Reports are derived from the record, so they are not recorded.
     let names: Vec<&str> = got.events.iter().map(|e| e.name.as_str()).collect();

@@ -1,0 +1,389 @@
+//! TLS 1.3 on the per-hop TCP data plane (feature `tokio`).
+//!
+//! Why: plain TCP takes frames from anyone who can reach a port, so anyone
+//! on the mesh could forge the mission's results (frames claiming any
+//! origin), read every image, or feed a relay frames for other subtrees.
+//! With `[tcp] tls = true` in the fleet file every TCP hop runs TLS 1.3
+//! with mutual authentication from the fleet CA: the same certificates,
+//! identities and revocation list as QUIC ([`crate::wire::pki`]). Inside
+//! the TLS stream the bytes are the same task frames as on plain TCP, so
+//! one [`FrameReader`](crate::wire::connection::FrameReader) reads either.
+//!
+//! - A listener (the edge, or a relay) requires a client certificate from
+//!   the fleet CA that is not revoked and names a UAV, and then checks each
+//!   frame's origin against what it knows of the routes
+//!   ([`admit`], [`Routes`]): a UAV may send its own tasks and those whose
+//!   route runs through it, nothing else. A refused frame closes the
+//!   connection; the peer's identity is logged.
+//! - An uplink checks that the server is the next hop it meant (the DNS
+//!   name `edge.a2uav` or `uav-N.a2uav`), so a stolen address cannot pose
+//!   as a relay.
+//! - A handshake must finish within [`HANDSHAKE_TIMEOUT`] (or the
+//!   configured bound): a peer that opens a connection and stalls holds one
+//!   task and one socket for at most that long.
+
+use std::fmt;
+use std::io;
+use std::sync::Arc;
+use std::time::Duration;
+
+use rustls::pki_types::ServerName;
+use tokio::net::TcpStream;
+use tokio_rustls::{TlsAcceptor, TlsConnector, client, server};
+
+use crate::wire::admission::{Refusal, Routes};
+use crate::wire::pki::{FleetTls, Identity, TlsError};
+use crate::wire::uav_to_edge::peek_route;
+
+/// ALPN of task frames over TLS on TCP (QUIC's is `a2uav-tasks/1`).
+pub const TCP_ALPN: &[u8] = b"a2uav-tasks-tcp/1";
+
+/// An uplink's TLS connection.
+pub type ClientStream = client::TlsStream<TcpStream>;
+
+/// How long a peer may take to finish its handshake.
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// This node's TLS side of the TCP data plane: listener and uplink.
+#[derive(Clone)]
+pub struct TcpTls {
+    acceptor: TlsAcceptor,
+    connector: TlsConnector,
+    handshake_timeout: Duration,
+    me: Identity,
+}
+
+impl fmt::Debug for TcpTls {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("TcpTls")
+            .field("me", &self.me)
+            .field("handshake_timeout", &self.handshake_timeout)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A connection or frame refused, and what the peer did.
+#[derive(Debug, thiserror::Error)]
+#[error("{why}: {detail}")]
+pub struct Refused {
+    pub why: Refusal,
+    pub detail: String,
+}
+
+fn refused(why: Refusal, detail: impl fmt::Display) -> Refused {
+    Refused {
+        why,
+        detail: detail.to_string(),
+    }
+}
+
+/// Classifies a failed handshake: a revoked certificate is told apart
+/// from every other failure (another CA, expired, no certificate, not TLS).
+fn handshake_refusal(e: &io::Error) -> Refusal {
+    let revoked = e
+        .get_ref()
+        .and_then(|inner| inner.downcast_ref::<rustls::Error>())
+        .is_some_and(|r| {
+            matches!(
+                r,
+                rustls::Error::InvalidCertificate(rustls::CertificateError::Revoked)
+            )
+        });
+    if revoked {
+        Refusal::Revoked
+    } else {
+        Refusal::Handshake
+    }
+}
+
+impl TcpTls {
+    /// From this node's certificate, key, the fleet CA and its CRL.
+    pub fn new(tls: &FleetTls) -> Result<Self, TlsError> {
+        Ok(Self {
+            acceptor: TlsAcceptor::from(Arc::new(tls.rustls_server(TCP_ALPN)?)),
+            connector: TlsConnector::from(Arc::new(tls.rustls_client(TCP_ALPN)?)),
+            handshake_timeout: HANDSHAKE_TIMEOUT,
+            me: tls.me,
+        })
+    }
+
+    /// The same, with another bound on how long a handshake may take.
+    #[must_use]
+    pub fn with_handshake_timeout(mut self, t: Duration) -> Self {
+        self.handshake_timeout = t;
+        self
+    }
+
+    /// Whose certificate this node presents.
+    pub fn me(&self) -> Identity {
+        self.me
+    }
+
+    /// Server side: the handshake (bounded in time), then the peer's
+    /// identity, which must be a UAV of the fleet.
+    pub async fn accept(
+        &self,
+        tcp: TcpStream,
+    ) -> Result<(server::TlsStream<TcpStream>, Identity), Refused> {
+        let hs = tokio::time::timeout(self.handshake_timeout, self.acceptor.accept(tcp)).await;
+        let stream = match hs {
+            Err(_) => {
+                return Err(refused(
+                    Refusal::SlowHandshake,
+                    format!("no TLS handshake within {:?}", self.handshake_timeout),
+                ));
+            }
+            Ok(Err(e)) => return Err(refused(handshake_refusal(&e), e)),
+            Ok(Ok(s)) => s,
+        };
+        let leaf = stream
+            .get_ref()
+            .1
+            .peer_certificates()
+            .and_then(|c| c.first())
+            .ok_or_else(|| refused(Refusal::Handshake, "peer presented no certificate"))?;
+        match Identity::from_cert(leaf) {
+            Ok(id @ Identity::Uav(_)) => Ok((stream, id)),
+            Ok(Identity::Edge) => Err(refused(
+                Refusal::NotFleetUav,
+                "the edge's certificate cannot send tasks",
+            )),
+            Err(e) => Err(refused(Refusal::NotFleetUav, e)),
+        }
+    }
+
+    /// Client side: the handshake with `to` (its certificate must name it),
+    /// bounded in time.
+    pub async fn connect(&self, tcp: TcpStream, to: Identity) -> io::Result<ClientStream> {
+        let name = ServerName::try_from(to.dns_name())
+            .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+        tokio::time::timeout(self.handshake_timeout, self.connector.connect(name, tcp))
+            .await
+            .map_err(|_| {
+                io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    format!(
+                        "no TLS handshake with {to} within {:?}",
+                        self.handshake_timeout
+                    ),
+                )
+            })?
+    }
+}
+
+/// Whether `peer` may send `frame`: its own task, or one whose route runs
+/// through it. The frame's origin is read from its header.
+pub fn admit(routes: &Routes, peer: Identity, frame: &[u8]) -> Result<u32, Refused> {
+    let Identity::Uav(p) = peer else {
+        return Err(refused(Refusal::NotFleetUav, "only UAVs send tasks"));
+    };
+    let (origin, _, _) =
+        peek_route(frame).ok_or_else(|| refused(Refusal::Malformed, "frame header unreadable"))?;
+    if routes.allows(p, origin) {
+        Ok(origin)
+    } else {
+        Err(refused(
+            Refusal::WrongOrigin,
+            format!("{peer} sent a task of UAV {origin}, whose route does not run through it"),
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planning::level::CompressionLevel;
+    use crate::planning::vocabulary::NextHop;
+    use crate::wire::uav_to_edge::{Task, TaskHeader, encode};
+
+    fn frame(origin: u32) -> Vec<u8> {
+        encode(&Task {
+            header: TaskHeader {
+                task_id: 1,
+                origin_uav: origin,
+                target_id: 1,
+                level: CompressionLevel::BEST,
+                created_us: 0,
+                scenario: "all".into(),
+                ground_truth: None,
+            },
+            payload: vec![1; 10],
+        })
+    }
+
+    use crate::wire::pki::certs;
+    use std::path::{Path, PathBuf};
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio::net::TcpListener;
+
+    fn scratch(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("a2uav-tls-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// A fleet CA with the edge and UAVs 1..=3.
+    fn fleet(tag: &str) -> PathBuf {
+        let dir = scratch(tag);
+        certs::init(&dir, 30).unwrap();
+        for who in [
+            Identity::Edge,
+            Identity::Uav(1),
+            Identity::Uav(2),
+            Identity::Uav(3),
+        ] {
+            certs::issue(&dir, who, 30).unwrap();
+        }
+        dir
+    }
+
+    fn node(dir: &Path, who: Identity) -> TcpTls {
+        TcpTls::new(&FleetTls::load(dir, who).unwrap()).unwrap()
+    }
+
+    /// The edge's side of one connection from `client` (as `to`), and the
+    /// client's: both results, each a real handshake over loopback TCP.
+    async fn handshake(
+        edge: &TcpTls,
+        client: &TcpTls,
+        to: Identity,
+    ) -> (Result<Identity, Refused>, io::Result<()>) {
+        let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = l.local_addr().unwrap();
+        let edge = edge.clone();
+        let server = tokio::spawn(async move {
+            let (tcp, _) = l.accept().await.unwrap();
+            match edge.accept(tcp).await {
+                Ok((mut s, id)) => {
+                    // Read one byte so the client's handshake completes.
+                    let mut b = [0u8; 1];
+                    let _ = s.read(&mut b).await;
+                    Ok(id)
+                }
+                Err(r) => Err(r),
+            }
+        });
+        let tcp = TcpStream::connect(addr).await.unwrap();
+        let client = match client.connect(tcp, to).await {
+            Ok(mut s) => s.write_all(b"x").await.and(s.flush().await),
+            Err(e) => Err(e),
+        };
+        (server.await.unwrap(), client)
+    }
+
+    #[tokio::test]
+    async fn fleet_members_authenticate_each_other_by_name() {
+        let dir = fleet("good");
+        let edge = node(&dir, Identity::Edge);
+        let (server, client) =
+            handshake(&edge, &node(&dir, Identity::Uav(3)), Identity::Edge).await;
+        assert_eq!(server.unwrap(), Identity::Uav(3));
+        client.unwrap();
+        // A client that means to reach UAV 2 refuses the edge's certificate.
+        let (_, client) = handshake(&edge, &node(&dir, Identity::Uav(3)), Identity::Uav(2)).await;
+        let e = client.unwrap_err().to_string();
+        assert!(e.contains("certificate"), "{e}");
+        // The edge's own certificate cannot send tasks.
+        let (server, _) = handshake(&edge, &edge, Identity::Edge).await;
+        assert_eq!(server.unwrap_err().why, Refusal::NotFleetUav);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[tokio::test]
+    async fn another_ca_an_expired_and_a_revoked_certificate_are_refused() {
+        let dir = fleet("bad-certs");
+        let edge = node(&dir, Identity::Edge);
+        // Another fleet's CA, same names.
+        let other = fleet("other-ca");
+        let (server, client) =
+            handshake(&edge, &node(&other, Identity::Uav(3)), Identity::Edge).await;
+        assert_eq!(server.unwrap_err().why, Refusal::Handshake);
+        assert!(client.is_err(), "the client does not trust the edge either");
+        // Expired yesterday.
+        let expired = scratch("expired");
+        std::fs::create_dir_all(&expired).unwrap();
+        for f in ["ca.pem", "ca.key"] {
+            std::fs::copy(dir.join(f), expired.join(f)).unwrap();
+        }
+        certs::issue(&expired, Identity::Uav(2), -1).unwrap();
+        let (server, _) = handshake(&edge, &node(&expired, Identity::Uav(2)), Identity::Edge).await;
+        let e = server.unwrap_err();
+        assert_eq!(e.why, Refusal::Handshake);
+        assert!(e.detail.to_lowercase().contains("expired"), "{e}");
+        // Revoked: the edge loads the CRL that `revoke` wrote.
+        certs::revoke(&dir, Identity::Uav(1)).unwrap();
+        let e = certs::revoke(&dir, Identity::Uav(1))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("revoked already"), "{e}");
+        let edge = node(&dir, Identity::Edge);
+        let (server, _) = handshake(&edge, &node(&dir, Identity::Uav(1)), Identity::Edge).await;
+        assert_eq!(server.unwrap_err().why, Refusal::Revoked);
+        // Others still get in, and a new certificate for UAV 1 too.
+        let (server, _) = handshake(&edge, &node(&dir, Identity::Uav(2)), Identity::Edge).await;
+        assert_eq!(server.unwrap(), Identity::Uav(2));
+        certs::issue(&dir, Identity::Uav(1), 30).unwrap();
+        let (server, _) = handshake(&edge, &node(&dir, Identity::Uav(1)), Identity::Edge).await;
+        assert_eq!(server.unwrap(), Identity::Uav(1));
+        // A revoked server is refused by its clients.
+        certs::revoke(&dir, Identity::Edge).unwrap();
+        let (_, client) = handshake(&edge, &node(&dir, Identity::Uav(2)), Identity::Edge).await;
+        let e = client.unwrap_err().to_string();
+        assert!(e.to_lowercase().contains("revoked"), "{e}");
+        for d in [dir, other, expired] {
+            let _ = std::fs::remove_dir_all(&d);
+        }
+    }
+
+    #[tokio::test]
+    async fn plain_tcp_a_truncated_record_and_a_stalled_handshake_are_refused() {
+        let dir = fleet("not-tls");
+        let edge = node(&dir, Identity::Edge).with_handshake_timeout(Duration::from_millis(300));
+        let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = l.local_addr().unwrap();
+        let refusals = {
+            let edge = edge.clone();
+            tokio::spawn(async move {
+                let mut out = Vec::new();
+                for _ in 0..3 {
+                    let (tcp, _) = l.accept().await.unwrap();
+                    out.push(edge.accept(tcp).await.map(|(_, id)| id).unwrap_err());
+                }
+                out
+            })
+        };
+        // A plain-TCP client sends a task frame as if there were no TLS.
+        let mut plain = TcpStream::connect(addr).await.unwrap();
+        plain.write_all(&frame(3)).await.unwrap();
+        // A TLS record header promising 512 bytes, 5 of them sent, then EOF.
+        let mut cut = TcpStream::connect(addr).await.unwrap();
+        cut.write_all(&[0x16, 0x03, 0x01, 0x02, 0x00, 1, 2, 3, 4, 5])
+            .await
+            .unwrap();
+        cut.shutdown().await.unwrap();
+        // A client that connects and never speaks.
+        let _silent = TcpStream::connect(addr).await.unwrap();
+        let got = refusals.await.unwrap();
+        assert_eq!(got[0].why, Refusal::Handshake, "{}", got[0]);
+        assert_eq!(got[1].why, Refusal::Handshake, "{}", got[1]);
+        assert_eq!(got[2].why, Refusal::SlowHandshake, "{}", got[2]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_relay_may_send_its_subtree_and_nothing_else() {
+        // 3 → 2 → edge, 4 → edge.
+        let routes = Routes::tree([(2, NextHop::Edge), (3, NextHop::Uav(2)), (4, NextHop::Edge)]);
+        assert_eq!(admit(&routes, Identity::Uav(2), &frame(2)).unwrap(), 2);
+        assert_eq!(admit(&routes, Identity::Uav(2), &frame(3)).unwrap(), 3);
+        let e = admit(&routes, Identity::Uav(2), &frame(4)).unwrap_err();
+        assert_eq!(e.why, Refusal::WrongOrigin);
+        assert!(e.detail.contains("UAV 2 sent a task of UAV 4"), "{e}");
+        let e = admit(&routes, Identity::Uav(4), &frame(3)).unwrap_err();
+        assert_eq!(e.why, Refusal::WrongOrigin);
+        let e = admit(&routes, Identity::Edge, &frame(3)).unwrap_err();
+        assert_eq!(e.why, Refusal::NotFleetUav);
+        let e = admit(&routes, Identity::Uav(2), b"garbage").unwrap_err();
+        assert_eq!(e.why, Refusal::Malformed);
+    }
+}

@@ -17,7 +17,7 @@ use a2uav_common::CompressionLevel;
 use a2uav_common::wire::pki::{FleetTls, Identity, certs};
 use a2uav_common::wire::tls::{ClientStream, TcpTls};
 use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
-use a2uav_tests::{TempDir, start_edge};
+use a2uav_tests::{Daemon, TempDir, bin, start_edge};
 use serde_json::{Value, json};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
@@ -197,5 +197,87 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
     assert!(
         log.contains("UAV 2 sent a task of UAV 3"),
         "the spoofer is named by its certificate: {log}"
+    );
+}
+
+/// A real relay over TLS: its child's tasks reach the edge through it; a
+/// valid UAV that is not on a task's route cannot slip that task in through
+/// the relay (the relay refuses it; the edge never sees it).
+#[test]
+fn a_tls_relay_forwards_its_child_and_refuses_a_spoofer() {
+    a2uav_common::wire::pki::install_crypto_provider();
+    let dir = TempDir::new("tls-relay");
+    let certs_dir = dir.path("certs");
+    certs::init(&certs_dir, 30).unwrap();
+    for who in [
+        Identity::Edge,
+        Identity::Uav(1),
+        Identity::Uav(2),
+        Identity::Uav(3),
+    ] {
+        certs::issue(&certs_dir, who, 30).unwrap();
+    }
+    let fleet = dir.path("fleet.toml");
+    std::fs::write(&fleet, FLEET).unwrap();
+    let fleet_arg = fleet.display().to_string();
+    let (mut edge, edge_addr) = start_edge(&dir, &["--fleet", &fleet_arg]);
+    let mut relay = Daemon::start(
+        "uav1",
+        &bin("a2uav-agent"),
+        &[
+            "--fleet".into(),
+            fleet_arg,
+            "--id".into(),
+            "1".into(),
+            "--upstream".into(),
+            edge_addr,
+        ],
+        &dir.0,
+        &[],
+    );
+    let relay_addr: SocketAddr =
+        relay.wait_event("listening", Duration::from_secs(30))["data_addr"]
+            .as_str()
+            .unwrap()
+            .parse()
+            .unwrap();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let to_relay = |who: u32, frames: Vec<Vec<u8>>| {
+            let certs_dir = certs_dir.clone();
+            async move {
+                let tcp = TcpStream::connect(relay_addr).await.unwrap();
+                let mut s = tcp_tls(&certs_dir, Identity::Uav(who))
+                    .connect(tcp, Identity::Uav(1))
+                    .await
+                    .expect("the relay is UAV 1");
+                for f in &frames {
+                    s.write_all(f).await.unwrap();
+                }
+                s.flush().await.unwrap();
+                s
+            }
+        };
+        // UAV 3's route runs through UAV 1.
+        let mut child = to_relay(3, vec![frame(3, 0), frame(3, 1)]).await;
+        child.shutdown().await.unwrap();
+        closed_by_edge(child, "child, after its shutdown").await;
+        // UAV 2 is valid but not on UAV 3's route.
+        let spoofer = to_relay(2, vec![frame(3, 9)]).await;
+        closed_by_edge(spoofer, "spoofer at the relay").await;
+    });
+    assert!(relay.terminate(Duration::from_secs(20)).success());
+    let stats = relay.events_named("stats").pop().unwrap()["stats"].clone();
+    assert_eq!(stats["bad_child_connections"], 1, "{stats}");
+    assert_eq!(stats["relayed_in"], 2, "{stats}");
+    assert!(edge.terminate(Duration::from_secs(30)).success());
+    let report: Value = edge.events_named("report").pop().unwrap();
+    assert_eq!(report["per_uav"]["3"]["delivered"], 2, "{report}");
+    assert_eq!(report["overall"]["delivered"], 2, "{report}");
+    assert_eq!(report["refusals"], json!({}), "{report}");
+    let log = relay.log_text();
+    assert!(
+        log.contains("UAV 2 sent a task of UAV 3"),
+        "the relay names the spoofer: {log}"
     );
 }

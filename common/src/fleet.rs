@@ -366,6 +366,37 @@ level = 10
     }
 
     #[test]
+    fn tls_and_certificate_folders_are_checked() {
+        let with = |extra: &str| FLEET.replacen("[edge]", &format!("{extra}\n[edge]"), 1);
+        // TLS without certificates names the field and what to add.
+        let err = parse(&with("[tcp]\ntls = true")).unwrap_err().to_string();
+        assert!(
+            err.contains("fleet.toml: field `tcp.tls`") && err.contains("[certs]"),
+            "{err}"
+        );
+        // The folder given twice (old and new place) is refused.
+        let err = parse(&with("[quic]\ncerts = \"a\"\n[certs]\ndir = \"b\""))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("field `quic.certs`") && err.contains("keep [certs] dir"),
+            "{err}"
+        );
+        // A typo in the section is an unknown field, not TLS off.
+        let err = parse(&with("[tcp]\ntsl = true")).unwrap_err().to_string();
+        assert!(err.contains("tsl"), "{err}");
+        // Both places resolve beside the fleet file; old files keep working.
+        let path = Path::new("/etc/a2uav/fleet.toml");
+        let f = parse(&with("[certs]\ndir = \"certs\"\n[tcp]\ntls = true")).unwrap();
+        assert!(f.tcp_tls());
+        assert_eq!(f.certs_dir(path), Some("/etc/a2uav/certs".into()));
+        let f = parse(&with("[quic]\ncerts = \"old\"")).unwrap();
+        assert!(!f.tcp_tls());
+        assert_eq!(f.certs_dir(path), Some("/etc/a2uav/old".into()));
+        assert_eq!(parse(FLEET).unwrap().certs_dir(path), None);
+    }
+
+    #[test]
     fn cycle_is_named() {
         let text = FLEET.replace("next_hop = \"edge\"", "next_hop = 2");
         let err = parse(&text).unwrap_err().to_string();

@@ -10,6 +10,8 @@
 # with Greedy-A²-TPP, pushes every UAV its assignment as a MAVLink mission;
 # the agents fly there (kinematic model, 5 m/s), retarget their uplinks to
 # the planned next hops, and the watchers stream at the planned levels.
+# Every TCP hop runs TLS 1.3 with the fleet CA (config/certs, created on the
+# first run).
 #
 # MODE=static: the fixed 2-hop fleet of config/fleet-loopback.toml (UAV 3
 # watches Maritime at level 10 via relay 1, UAV 4 Wildlife at level 40 via
@@ -78,6 +80,12 @@ else
     "$bin/a2uav-edge" analyze --dataset "$datasets/imagenet-sample" --scenarios config/scenarios.toml \
       --scenario maritime --scenario wildlife --levels 1,10,20,30,40,50,60,70,80,90,100 \
       --out "$q" 2>"$out/analyze.log"
+  fi
+  # config/fleet-mavlink.toml runs TLS on every TCP hop with these.
+  if [ ! -f config/certs/ca.pem ]; then
+    echo "[demo] creating the fleet CA and certificates in config/certs"
+    "$bin/a2uav-edge" certs init --dir config/certs >/dev/null
+    for id in 1 2 3 4; do "$bin/a2uav-edge" certs issue "$id" --dir config/certs >/dev/null; done
   fi
   echo "[demo] starting the edge server (plans config/mission-loopback.toml once the fleet is up)"
   "$bin/a2uav-edge" serve --config config/edge.toml --fleet config/fleet-mavlink.toml \

@@ -105,28 +105,48 @@ fn out_of_range_flag_is_rejected() {
     assert!(out.contains("configuration OK: UAV 1"), "{out}");
 }
 
+/// The shipped MAVLink fleet file (TLS on every TCP hop) validates once
+/// its certificates exist, and without them says which file is missing.
 #[test]
 fn mavlink_fleet_and_mission_configs_validate() {
+    use a2uav_common::wire::pki::{Identity, certs};
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
-    let fleet = format!("{root}/config/fleet-mavlink.toml");
+    let dir = std::env::temp_dir().join(format!("a2uav-cli-mavlink-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let fleet = dir.join("fleet-mavlink.toml");
+    std::fs::copy(format!("{root}/config/fleet-mavlink.toml"), &fleet).unwrap();
     let mission = format!("{root}/config/mission-loopback.toml");
-    let out = agent()
-        .args([
-            "--fleet",
-            &fleet,
-            "--id",
-            "3",
-            "--mission",
-            &mission,
-            "validate",
-        ])
-        .output()
-        .unwrap();
+    let validate = || {
+        agent()
+            .args([
+                "--fleet",
+                fleet.to_str().unwrap(),
+                "--id",
+                "3",
+                "--mission",
+                &mission,
+                "validate",
+            ])
+            .output()
+            .unwrap()
+    };
+    let out = validate();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("[certs] dir") && err.contains("ca.pem"),
+        "names the missing CA file: {err}"
+    );
+    certs::init(&dir.join("certs"), 30).unwrap();
+    certs::issue(&dir.join("certs"), Identity::Uav(3), 30).unwrap();
+    let out = validate();
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -6,6 +6,8 @@
 //!
 //! Asserts: every UAV accepted its mission; each agent applied exactly what
 //! the edge planned (role, target, level, next hop, position relative to σ);
+//! every TCP hop ran TLS with the fleet CA (as the shipped MAVLink fleet
+//! file does), also across the re-routing the plan causes;
 //! the report counts every watcher's tasks; TIMESYNC measured every UAV's
 //! clock offset (the fleet runs deliberately 2 s behind the edge) and no
 //! task expired for it; everything exits cleanly on SIGTERM.
@@ -18,6 +20,7 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use a2uav_common::planning::qtable::QTable;
+use a2uav_common::wire::pki::{Identity, certs};
 use a2uav_tests::{Daemon, TempDir, bin, datasets, free_port, model_env, repo};
 use serde_json::Value;
 
@@ -26,7 +29,8 @@ const IDS: [u32; 4] = [1, 2, 3, 4];
 
 fn fleet_toml(edge_data: u16, mav: u16, ports: &BTreeMap<u32, u16>) -> String {
     let mut s = format!(
-        "deadline_ms = 1000\n[edge]\ndata_addr = \"127.0.0.1:{edge_data}\"\n[mavlink]\nedge = \"127.0.0.1:{mav}\"\naltitude_m = 15.0\n"
+        "deadline_ms = 1000\n[edge]\ndata_addr = \"127.0.0.1:{edge_data}\"\n[mavlink]\nedge = \"127.0.0.1:{mav}\"\naltitude_m = 15.0\n\
+         [certs]\ndir = \"certs\"\n[tcp]\ntls = true\n"
     );
     for (id, port) in ports {
         // Static roles are only the fallback; the plan overrides them.
@@ -76,6 +80,13 @@ fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
     let (edge_data, mav) = (free_port(), free_port());
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, fleet_toml(edge_data, mav, &ports)).unwrap();
+    // As in config/fleet-mavlink.toml: TLS on every TCP hop.
+    let certs = dir.path("certs");
+    certs::init(&certs, 30).unwrap();
+    certs::issue(&certs, Identity::Edge, 30).unwrap();
+    for id in IDS {
+        certs::issue(&certs, Identity::Uav(id), 30).unwrap();
+    }
     let mission = dir.path("mission.toml");
     std::fs::write(&mission, mission_toml()).unwrap();
     let q = dir.path("q.json");
@@ -277,4 +288,18 @@ fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
     }
     // Nothing expired: the tasks were judged on the edge clock.
     assert_eq!(report["overall"]["expired"], 0, "{report}");
+    // Every hop was TLS and nothing was refused, also while the plan moved
+    // the uplinks from the fleet file's routes to the planned ones.
+    assert_eq!(report["bad_connections"], 0, "{report}");
+    assert!(
+        edge.log_text().contains("UAV connected (TLS)"),
+        "{}",
+        edge.log_text()
+    );
+    for (id, a) in &agents {
+        assert!(
+            !a.log_text().contains("plain TCP: unauthenticated"),
+            "UAV {id} ran plain TCP"
+        );
+    }
 }

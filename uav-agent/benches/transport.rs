@@ -1,12 +1,15 @@
-//! TCP vs QUIC on loopback through the real uplinks and relay listener:
-//! per-hop added latency and relay throughput for 5 KB and 100 KB tasks.
+//! TCP vs TLS on TCP vs QUIC on loopback through the real uplinks and relay
+//! listener: per-hop added latency and relay throughput for 5 KB and 100 KB
+//! tasks, and the time to set up a connection (TCP connect, TLS 1.3 mutual
+//! handshake, QUIC handshake).
 //!
 //! `cargo bench -p a2uav-agent --bench transport`
 //!
 //! Path: source uplink (UAV 2) → [relay UAV 1: listener + uplink] → sink σ.
 //! The sink timestamps each frame on arrival; "direct" skips the relay, and
-//! the difference is what one hop adds. QUIC runs with the fleet's mutual
-//! TLS (a throwaway CA in a temp folder), one stream per task.
+//! the difference is what one hop adds. QUIC and TLS run with the fleet's
+//! mutual TLS (a throwaway CA in a temp folder); QUIC with one stream per
+//! task, TLS with the relay's origin check on every frame.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -23,6 +26,7 @@ use a2uav_common::wire::admission::Routes;
 use a2uav_common::wire::connection::FrameReader;
 use a2uav_common::wire::pki::{FleetTls, Identity, certs};
 use a2uav_common::wire::quic::{OnRefused, QuicFrame, receive};
+use a2uav_common::wire::tls::TcpTls;
 use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode, peek_route};
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
@@ -30,7 +34,13 @@ use tokio::sync::{mpsc, watch};
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {
     Tcp,
+    /// TCP with TLS 1.3 (`[tcp] tls = true`).
+    Tls,
     Quic,
+}
+
+fn tcp_tls(who: Identity) -> TcpTls {
+    TcpTls::new(&FleetTls::load(&certs_dir(), who).expect("tls")).expect("tcp tls")
 }
 
 fn frame(id: u64, size: usize) -> QueuedTask {
@@ -72,17 +82,29 @@ fn routes() -> Routes {
 async fn sink(kind: Kind) -> (SocketAddr, mpsc::Receiver<u64>) {
     let (tx, rx) = mpsc::channel(100_000);
     match kind {
-        Kind::Tcp => {
+        Kind::Tcp | Kind::Tls => {
             let l = TcpListener::bind("127.0.0.1:0").await.expect("bind");
             let addr = l.local_addr().expect("addr");
+            let tls = (kind == Kind::Tls).then(|| tcp_tls(Identity::Edge));
             tokio::spawn(async move {
                 while let Ok((s, _)) = l.accept().await {
                     let tx = tx.clone();
+                    let tls = tls.clone();
                     tokio::spawn(async move {
-                        let mut r = FrameReader::new(s, Limits::default());
-                        while let Ok(Some(f)) = r.next_frame().await {
-                            let (_, _, c) = peek_route(&f).expect("header");
-                            let _ = tx.send(now_us().saturating_sub(c)).await;
+                        let stream: Box<dyn tokio::io::AsyncRead + Unpin + Send> = match tls {
+                            None => Box::new(s),
+                            Some(t) => Box::new(t.accept(s).await.expect("handshake").0),
+                        };
+                        let mut r = FrameReader::new(stream, Limits::default());
+                        loop {
+                            match r.next_frame().await {
+                                Ok(Some(f)) => {
+                                    let (_, _, c) = peek_route(&f).expect("header");
+                                    let _ = tx.send(now_us().saturating_sub(c)).await;
+                                }
+                                Ok(None) => break,
+                                Err(e) => panic!("sink: {e}"),
+                            }
                         }
                     });
                 }
@@ -133,11 +155,11 @@ fn uplink_to(kind: Kind, me: u32, to: SocketAddr, hop: NextHop) -> mpsc::Sender<
     let cfg = UplinkConfig {
         deadline_us: 60_000_000,
         flush: Duration::from_secs(1),
-        tls: None,
+        tls: (kind == Kind::Tls).then(|| tcp_tls(Identity::Uav(me))),
     };
     let stats = StatsHandle::default();
     match kind {
-        Kind::Tcp => drop(tokio::spawn(uplink::run(cfg, up_rx, rx, stop_rx, stats))),
+        Kind::Tcp | Kind::Tls => drop(tokio::spawn(uplink::run(cfg, up_rx, rx, stop_rx, stats))),
         Kind::Quic => {
             let tls = FleetTls::load(&certs_dir(), Identity::Uav(me)).expect("tls");
             drop(tokio::spawn(uplink_quic::run(
@@ -155,17 +177,11 @@ async fn relay_to(kind: Kind, to: SocketAddr) -> SocketAddr {
     std::mem::forget(stop_tx);
     let stats = StatsHandle::default();
     match kind {
-        Kind::Tcp => {
+        Kind::Tcp | Kind::Tls => {
             let l = TcpListener::bind("127.0.0.1:0").await.expect("bind");
             let addr = l.local_addr().expect("addr");
-            tokio::spawn(relay::accept(
-                l,
-                tx,
-                Limits::default(),
-                None,
-                stop_rx,
-                stats,
-            ));
+            let tls = (kind == Kind::Tls).then(|| (tcp_tls(Identity::Uav(1)), routes()));
+            tokio::spawn(relay::accept(l, tx, Limits::default(), tls, stop_rx, stats));
             addr
         }
         Kind::Quic => {
@@ -189,6 +205,15 @@ async fn relay_to(kind: Kind, to: SocketAddr) -> SocketAddr {
     }
 }
 
+/// The next arrival; a frame that never arrives stops the benchmark with
+/// a message instead of hanging it.
+async fn arrival(arrivals: &mut mpsc::Receiver<u64>) -> u64 {
+    tokio::time::timeout(Duration::from_secs(10), arrivals.recv())
+        .await
+        .expect("no frame arrived at the sink within 10 s")
+        .expect("sink gone")
+}
+
 fn pct(v: &mut [u64], q: f64) -> f64 {
     v.sort_unstable();
     v[((v.len() - 1) as f64 * q) as usize] as f64 / 1000.0
@@ -205,12 +230,12 @@ async fn latency(kind: Kind, size: usize, relayed: bool, n: usize) -> (f64, f64)
     // Warm up the connections.
     for i in 0..20 {
         src.send(frame(i, size)).await.expect("queue");
-        arrivals.recv().await.expect("arrival");
+        arrival(&mut arrivals).await;
     }
     let mut lat = Vec::with_capacity(n);
     for i in 0..n {
         src.send(frame(i as u64, size)).await.expect("queue");
-        lat.push(arrivals.recv().await.expect("arrival"));
+        lat.push(arrival(&mut arrivals).await);
         tokio::time::sleep(Duration::from_millis(2)).await;
     }
     (pct(&mut lat, 0.5), pct(&mut lat, 0.99))
@@ -221,7 +246,7 @@ async fn throughput(kind: Kind, size: usize, n: usize) -> (f64, f64) {
     let src = uplink_to(kind, 2, relay_to(kind, sink_addr).await, NextHop::Uav(1));
     for i in 0..20 {
         src.send(frame(i, size)).await.expect("queue");
-        arrivals.recv().await.expect("arrival");
+        arrival(&mut arrivals).await;
     }
     let frames: Vec<QueuedTask> = (0..n).map(|i| frame(i as u64, size)).collect();
     let start = Instant::now();
@@ -231,14 +256,80 @@ async fn throughput(kind: Kind, size: usize, n: usize) -> (f64, f64) {
         }
     });
     for _ in 0..n {
-        arrivals.recv().await.expect("arrival");
+        arrival(&mut arrivals).await;
     }
     let secs = start.elapsed().as_secs_f64();
     let _ = feeder.await;
     (n as f64 / secs, (n * size) as f64 / secs / 1e6)
 }
 
+/// Connection set-up, UAV 2 → σ, `n` times: (p50, p99) in ms, from the
+/// first SYN (or QUIC Initial) to a connection ready to carry a task.
+async fn setup_time(kind: Kind, n: usize) -> (f64, f64) {
+    let mut ms = Vec::with_capacity(n);
+    match kind {
+        Kind::Tcp | Kind::Tls => {
+            let l = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+            let addr = l.local_addr().expect("addr");
+            let server = (kind == Kind::Tls).then(|| tcp_tls(Identity::Edge));
+            tokio::spawn(async move {
+                while let Ok((s, _)) = l.accept().await {
+                    let server = server.clone();
+                    tokio::spawn(async move {
+                        if let Some(t) = server {
+                            let _held = t.accept(s).await;
+                        }
+                    });
+                }
+            });
+            let client = tcp_tls(Identity::Uav(2));
+            for _ in 0..n {
+                let t0 = Instant::now();
+                let s = tokio::net::TcpStream::connect(addr).await.expect("connect");
+                if kind == Kind::Tls {
+                    let _ = client.connect(s, Identity::Edge).await.expect("handshake");
+                }
+                ms.push(t0.elapsed().as_micros() as u64);
+            }
+        }
+        Kind::Quic => {
+            let server = FleetTls::load(&certs_dir(), Identity::Edge).expect("tls");
+            let ep = quinn::Endpoint::server(
+                server.server_config(&Limits::default()).expect("server"),
+                "127.0.0.1:0".parse().expect("addr"),
+            )
+            .expect("endpoint");
+            let addr = ep.local_addr().expect("addr");
+            tokio::spawn(async move {
+                while let Some(inc) = ep.accept().await {
+                    tokio::spawn(async move {
+                        if let Ok(c) = inc.await {
+                            c.closed().await;
+                        }
+                    });
+                }
+            });
+            let tls = FleetTls::load(&certs_dir(), Identity::Uav(2)).expect("tls");
+            let mut cep =
+                quinn::Endpoint::client("127.0.0.1:0".parse().expect("addr")).expect("ep");
+            cep.set_default_client_config(tls.client_config().expect("client"));
+            for _ in 0..n {
+                let t0 = Instant::now();
+                let c = cep
+                    .connect(addr, "edge.a2uav")
+                    .expect("connect")
+                    .await
+                    .expect("handshake");
+                ms.push(t0.elapsed().as_micros() as u64);
+                c.close(0u32.into(), b"");
+            }
+        }
+    }
+    (pct(&mut ms, 0.5), pct(&mut ms, 0.99))
+}
+
 fn main() {
+    a2uav_common::daemon::init_tracing("warn", false);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -248,7 +339,12 @@ fn main() {
         "| transport | task size | direct p50 / p99 (ms) | via 1 relay p50 / p99 (ms) | added per hop p50 (ms) | relay throughput (tasks/s, MB/s) |"
     );
     println!("|---|---|---|---|---|---|");
-    for (kind, name) in [(Kind::Tcp, "TCP"), (Kind::Quic, "QUIC")] {
+    let kinds = [
+        (Kind::Tcp, "TCP"),
+        (Kind::Tls, "TLS 1.3 on TCP"),
+        (Kind::Quic, "QUIC"),
+    ];
+    for (kind, name) in kinds {
         for (label, size, n) in [("5 KB", 5_000, 3000), ("100 KB", 100_000, 1000)] {
             rt.block_on(async {
                 let (d50, d99) = latency(kind, size, false, 300).await;
@@ -260,6 +356,13 @@ fn main() {
                 );
             });
         }
+    }
+    println!();
+    println!("| transport | connection set-up p50 / p99 (ms) |");
+    println!("|---|---|");
+    for (kind, name) in kinds {
+        let (p50, p99) = rt.block_on(setup_time(kind, 300));
+        println!("| {name} | {p50:.3} / {p99:.3} |");
     }
     let _ = std::fs::remove_dir_all(certs_dir());
 }

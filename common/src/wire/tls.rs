@@ -99,8 +99,14 @@ fn handshake_refusal(e: &io::Error) -> Refusal {
 impl TcpTls {
     /// From this node's certificate, key, the fleet CA and its CRL.
     pub fn new(tls: &FleetTls) -> Result<Self, TlsError> {
+        let mut server = tls.rustls_server(TCP_ALPN)?;
+        // No session tickets: an uplink only writes, and bytes it never
+        // reads turn its close into a TCP reset that discards its last
+        // frames in flight. (Sessions are long-lived; resumption would save
+        // one ~2 ms handshake per reconnect.)
+        server.send_tls13_tickets = 0;
         Ok(Self {
-            acceptor: TlsAcceptor::from(Arc::new(tls.rustls_server(TCP_ALPN)?)),
+            acceptor: TlsAcceptor::from(Arc::new(server)),
             connector: TlsConnector::from(Arc::new(tls.rustls_client(TCP_ALPN)?)),
             handshake_timeout: HANDSHAKE_TIMEOUT,
             me: tls.me,
@@ -367,6 +373,43 @@ mod tests {
         assert_eq!(got[0].why, Refusal::Handshake, "{}", got[0]);
         assert_eq!(got[1].why, Refusal::Handshake, "{}", got[1]);
         assert_eq!(got[2].why, Refusal::SlowHandshake, "{}", got[2]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// After the handshake a listener sends nothing a sender would have to
+    /// read. An uplink only writes; bytes left unread in its socket (TLS 1.3
+    /// session tickets, by rustls's default) turn its close into a TCP
+    /// reset, which discards what it had written and the next hop had not
+    /// yet received: the last tasks before a re-route or a shutdown.
+    #[tokio::test]
+    async fn a_listener_leaves_nothing_for_the_sender_to_read() {
+        let dir = fleet("quiet");
+        let edge = node(&dir, Identity::Edge);
+        let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = l.local_addr().unwrap();
+        let (accepted_tx, accepted_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(async move {
+            let (tcp, _) = l.accept().await.unwrap();
+            // The accept future flushes whatever the server queued.
+            let held = edge.accept(tcp).await.unwrap();
+            accepted_tx.send(()).unwrap();
+            held
+        });
+        let tcp = TcpStream::connect(addr).await.unwrap();
+        let s = node(&dir, Identity::Uav(3))
+            .connect(tcp, Identity::Edge)
+            .await
+            .unwrap();
+        accepted_rx.await.unwrap();
+        // Loopback delivers within the sender's write: anything the server
+        // sent is in our socket now. A zero timeout polls the peek once.
+        let mut b = [0u8; 64];
+        let unread = tokio::time::timeout(Duration::ZERO, s.get_ref().0.peek(&mut b)).await;
+        assert!(
+            unread.is_err(),
+            "the listener sent {unread:?} bytes after the handshake"
+        );
+        drop(server.await.unwrap());
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -11,7 +11,7 @@
 # the agents fly there (kinematic model, 5 m/s), retarget their uplinks to
 # the planned next hops, and the watchers stream at the planned levels.
 # Every TCP hop runs TLS 1.3 with the fleet CA (config/certs, created on the
-# first run).
+# first run; MODE=static runs plain TCP).
 #
 # MODE=static: the fixed 2-hop fleet of config/fleet-loopback.toml (UAV 3
 # watches Maritime at level 10 via relay 1, UAV 4 Wildlife at level 40 via

@@ -150,24 +150,25 @@ impl Daemon {
         }
     }
 
-    /// The daemon's log (stderr), preceded by its exit status if it has
+    /// The daemon's log (stderr), preceded by a note if the process has
     /// already exited (a daemon that died at start-up explains a missing
     /// event better than its log alone).
     pub fn log_text(&self) -> String {
         let log = std::fs::read_to_string(&self.log).unwrap_or_default();
         match self.exited() {
-            Some(status) => format!("[{} exited: {status}]\n{log}", self.name),
+            Some(note) => format!("[{} {note}]\n{log}", self.name),
             None => log,
         }
     }
 
-    /// The exit status if the process has exited (without reaping it).
+    /// A note if the process has exited (without reaping it, so its status
+    /// stays for `terminate`).
     fn exited(&self) -> Option<String> {
         let pid = self.child.as_ref()?.id();
         // /proc/PID/stat's third field: Z once exited and not yet reaped.
         let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
         let state = stat.rsplit(')').next()?.split_whitespace().next()?;
-        (state == "Z").then(|| "exited (zombie, status not yet collected)".to_string())
+        (state == "Z").then(|| "has exited".to_string())
     }
 
     /// Sends SIGTERM and waits for the exit (killing after `timeout`).

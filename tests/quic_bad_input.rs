@@ -21,11 +21,11 @@ use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
 use a2uav_tests::{TempDir, start_edge};
 use serde_json::Value;
 
-/// 3 -> 1 -> edge, 4 -> 2 -> edge.
+/// 3 -> edge, 4 -> 2 -> edge.
 const FLEET: &str = "deadline_ms = 60000\n[edge]\ndata_addr = \"127.0.0.1:1\"\n[quic]\ncerts = \"certs\"\n\
 [[uav]]\nid = 1\ndata_addr = \"127.0.0.1:0\"\nnext_hop = \"edge\"\nrole = \"relay\"\n\
 [[uav]]\nid = 2\ndata_addr = \"127.0.0.1:0\"\nnext_hop = \"edge\"\nrole = \"relay\"\n\
-[[uav]]\nid = 3\ndata_addr = \"127.0.0.1:0\"\nnext_hop = 1\nrole = \"relay\"\n\
+[[uav]]\nid = 3\ndata_addr = \"127.0.0.1:0\"\nnext_hop = \"edge\"\nrole = \"relay\"\n\
 [[uav]]\nid = 4\ndata_addr = \"127.0.0.1:0\"\nnext_hop = 2\nrole = \"relay\"\n";
 
 fn frame(origin: u32, id: u64, payload: usize) -> Vec<u8> {

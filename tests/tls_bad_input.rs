@@ -138,17 +138,24 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
         let mut plain = TcpStream::connect(addr).await.unwrap();
         plain.write_all(&frame(1, 50)).await.unwrap();
         closed_by_edge(plain, "plain TCP").await;
-        // 2. Another CA: the edge refuses the client's certificate.
-        if let Ok(s) = send_as(&rogue, Identity::Uav(1), addr, &[frame(1, 51)]).await {
-            closed_by_edge(s, "another CA").await;
-        }
-        // 3. Expired (TLS 1.3: the client learns from the edge's alert).
-        if let Ok(s) = send_as(&expired, Identity::Uav(2), addr, &[frame(2, 52)]).await {
-            closed_by_edge(s, "expired").await;
-        }
-        // 4. Revoked: the lost UAV's own, otherwise valid, certificate.
-        if let Ok(s) = send_as(&stolen, Identity::Uav(4), addr, &[frame(4, 53)]).await {
-            closed_by_edge(s, "revoked").await;
+        // 2. Another CA: the edge refuses the client's certificate (and the
+        // client, trusting its own CA, the edge's).
+        let refused = |r: std::io::Result<ClientStream>| r.map(drop).unwrap_err();
+        let e = refused(send_as(&rogue, Identity::Uav(1), addr, &[frame(1, 51)]).await);
+        assert!(e.to_string().contains("certificate"), "another CA: {e}");
+        // 3. Expired, 4. revoked (the lost UAV's own, otherwise valid,
+        // certificate): the client learns of the edge's verdict at connect.
+        for (dir, who, what) in [(&expired, 2, "expired"), (&stolen, 4, "revoked")] {
+            let e = refused(send_as(dir, Identity::Uav(who), addr, &[frame(who, 52)]).await);
+            assert_eq!(
+                e.kind(),
+                std::io::ErrorKind::PermissionDenied,
+                "{what}: {e}"
+            );
+            assert!(
+                e.to_string().contains("edge refused our certificate"),
+                "{what}: {e}"
+            );
         }
         // 5. A valid UAV 2 sends a task of UAV 3 (3 routes through 1, not 2).
         let s = send_as(&certs_dir, Identity::Uav(2), addr, &[frame(3, 54)])
@@ -166,6 +173,34 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
         // (5 s), so it holds nothing longer.
         let silent = TcpStream::connect(addr).await.unwrap();
         closed_by_edge(silent, "silent client").await;
+
+        // 8. A valid UAV whose frame ends half way, 9. one whose header
+        // declares a payload over the edge's 4 MiB limit (refused from the
+        // header; the rest of the write may fail, the edge having closed).
+        let half = frame(1, 55);
+        let mut s = send_as(
+            &certs_dir,
+            Identity::Uav(1),
+            addr,
+            &[half[..half.len() / 2].to_vec()],
+        )
+        .await
+        .unwrap();
+        s.shutdown().await.unwrap();
+        closed_by_edge(s, "truncated frame").await;
+        let tcp = TcpStream::connect(addr).await.unwrap();
+        let mut s = tcp_tls(&certs_dir, Identity::Uav(1))
+            .connect(tcp, Identity::Edge)
+            .await
+            .unwrap();
+        // A 100-byte frame whose payload length (the u64 before the
+        // payload) is patched to 5 MiB.
+        let mut oversize = frame(1, 57);
+        let at = oversize.len() - 100 - 8;
+        oversize[at..at + 8].copy_from_slice(&(5u64 << 20).to_le_bytes());
+        let _ = s.write_all(&oversize).await;
+        let _ = s.flush().await;
+        closed_by_edge(s, "oversize frame").await;
 
         // The mission goes on: the good connection still carries frames,
         // and a new one is accepted.
@@ -189,15 +224,22 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
     }
     assert_eq!(
         report["refusals"],
-        json!({"handshake": 4, "revoked": 1, "wrong_origin": 1, "slow_handshake": 1}),
+        json!({"handshake": 4, "revoked": 1, "wrong_origin": 1, "slow_handshake": 1,
+               "malformed": 1, "too_long": 1}),
         "{report}"
     );
-    assert_eq!(report["bad_connections"], 7, "{report}");
+    assert_eq!(report["bad_connections"], 9, "{report}");
     let log = edge.log_text();
     assert!(
         log.contains("UAV 2 sent a task of UAV 3"),
         "the spoofer is named by its certificate: {log}"
     );
+    // Bad frames of an authenticated peer name it too.
+    let named = log
+        .lines()
+        .filter(|l| l.contains("identity=UAV 1") && l.contains("closing connection"))
+        .count();
+    assert_eq!(named, 2, "{log}");
 }
 
 /// A real relay over TLS: its child's tasks reach the edge through it; a

@@ -28,10 +28,12 @@ use crate::config::ServeConfig;
 use crate::record::{self, SharedRecord};
 use crate::report::{Accounting, Outcome, Report};
 use a2uav_common::mav::timesync::ClockOffsets;
-use a2uav_common::wire::admission::Routes;
+use a2uav_common::wire::admission::{Refusal, Routes};
+use a2uav_common::wire::connection::ReadError;
 use a2uav_common::wire::pki::Identity;
 use a2uav_common::wire::quic::{OnRefused, QuicFrame, receive};
 use a2uav_common::wire::tls::admit;
+use a2uav_common::wire::uav_to_edge::FrameError;
 
 /// A task waiting for inference.
 #[derive(Debug)]
@@ -358,6 +360,26 @@ async fn quic_frames(
     }
 }
 
+/// Who sent it: the certificate's identity over TLS, `-` on plain TCP.
+fn who(authenticated: &Option<(Identity, Routes)>) -> String {
+    authenticated
+        .as_ref()
+        .map_or_else(|| "-".into(), |(id, _)| id.to_string())
+}
+
+/// A connection closed for a bad frame: over TLS a refusal by reason (as
+/// QUIC counts them), on plain TCP a bad connection.
+fn bad_frame(
+    accounting: &SharedAccounting,
+    authenticated: &Option<(Identity, Routes)>,
+    why: Option<Refusal>,
+) {
+    match (authenticated, why) {
+        (Some(_), Some(why)) => accounting.refused(why),
+        _ => accounting.bad_connection(),
+    }
+}
+
 /// One UAV's TCP connection (plain, or TLS with the peer's identity and the
 /// routes its frames are checked against).
 #[allow(clippy::too_many_arguments)]
@@ -399,8 +421,8 @@ async fn connection<S: AsyncRead + Unpin>(
                         }
                     }
                     Err(e) => {
-                        warn!(%peer, error = %e, "malformed task frame; closing connection");
-                        accounting.bad_connection();
+                        warn!(%peer, identity = %who(&authenticated), error = %e, "malformed task frame; closing connection");
+                        bad_frame(&accounting, &authenticated, Some(Refusal::Malformed));
                         return;
                     }
                 }
@@ -410,8 +432,17 @@ async fn connection<S: AsyncRead + Unpin>(
                 return;
             }
             Err(e) => {
-                warn!(%peer, error = %e, "closing connection");
-                accounting.bad_connection();
+                warn!(%peer, identity = %who(&authenticated), error = %e, "closing connection");
+                let why = match &e {
+                    ReadError::Frame(
+                        FrameError::PayloadTooLarge { .. } | FrameError::ScenarioTooLong { .. },
+                    ) => Some(Refusal::TooLong),
+                    ReadError::Frame(_) | ReadError::TruncatedFrame { .. } => {
+                        Some(Refusal::Malformed)
+                    }
+                    ReadError::Io(_) => None,
+                };
+                bad_frame(&accounting, &authenticated, why);
                 return;
             }
         }

@@ -74,8 +74,10 @@ fn certs_dir() -> PathBuf {
     d
 }
 
+/// The relay's view: UAV 2 hands its tasks to relay 1. (The sink checks
+/// nothing: "direct" runs skip the relay.)
 fn routes() -> Routes {
-    Routes::tree([(1, NextHop::Edge), (2, NextHop::Uav(1))])
+    Routes::tree([(1, NextHop::Edge), (2, NextHop::Uav(1))]).at(NextHop::Uav(1))
 }
 
 /// A sink σ: returns its address and a channel of arrival latencies (µs).
@@ -131,7 +133,7 @@ async fn sink(kind: Kind) -> (SocketAddr, mpsc::Receiver<u64>) {
                     tokio::spawn(receive(
                         inc,
                         Limits::default(),
-                        routes(),
+                        Routes::default(),
                         ftx.clone(),
                         refused.clone(),
                     ));

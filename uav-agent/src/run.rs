@@ -222,10 +222,16 @@ pub async fn run(
             Routes::members(cfg.fleet.uavs.iter().map(|u| u.id))
         } else {
             Routes::tree(cfg.fleet.uavs.iter().map(|u| (u.id, u.next_hop)))
+                .at(NextHop::Uav(cfg.entry.id))
         }
     };
-    if cfg.tcp_tls.is_none() && cfg.transport == Transport::Tcp {
-        warn!(listen = %local, "relay listener and uplink are plain TCP: unauthenticated (set `[tcp] tls = true` in the fleet file)");
+    if cfg.tcp_tls.is_none() {
+        let uplink = if cfg.transport == Transport::Tcp {
+            " and uplink are"
+        } else {
+            " is"
+        };
+        warn!(listen = %local, "TCP relay listener{uplink} plain TCP: unauthenticated (set `[tcp] tls = true` in the fleet file)");
     }
     let relay = tokio::spawn(relay::accept(
         listener,

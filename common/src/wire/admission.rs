@@ -57,14 +57,35 @@ impl fmt::Display for Refusal {
 
 /// Which hop may send frames of which origin UAV.
 ///
-/// A frame from the peer whose certificate says UAV X is accepted if its
-/// origin is X, or if the routing tree this node knows sends the origin's
-/// tasks through X. The edge knows the whole tree (the fleet file, then
-/// each plan it pushes); an agent taking plans over MAVLink does not know
-/// the other UAVs' next hops, so it accepts relayed frames of any fleet
-/// member from an authenticated UAV and leaves the full check to the edge.
-#[derive(Clone, Debug, Default)]
-pub struct Routes(Arc<RwLock<RouteKnowledge>>);
+/// A frame reaching this node (the edge, or relay UAV R: [`Routes::at`])
+/// from the peer whose certificate says UAV X is accepted if X is the hop
+/// right before this node on the origin's route in the tree this node
+/// knows: X is the origin or relays for it, *and* X's next hop is this
+/// node. So a UAV cannot hand its tasks, or its subtree's, to a node other
+/// than its planned next hop. The edge knows the whole tree (the fleet
+/// file, then each plan it pushes); an agent taking plans over MAVLink
+/// does not know the other UAVs' next hops, so it accepts relayed frames
+/// of any fleet member from an authenticated UAV and leaves the check to
+/// the edge.
+///
+/// What no route check can tell: whether a relay forwarded a frame of a
+/// UAV behind it or made it up. Frames are not signed by their origin.
+#[derive(Clone, Debug)]
+pub struct Routes {
+    known: Arc<RwLock<RouteKnowledge>>,
+    /// Where this node is in the tree.
+    at: NextHop,
+}
+
+impl Default for Routes {
+    /// Nothing known (any member may send anything), at the edge.
+    fn default() -> Self {
+        Self {
+            known: Arc::default(),
+            at: NextHop::Edge,
+        }
+    }
+}
 
 #[derive(Clone, Debug, Default)]
 enum RouteKnowledge {
@@ -80,23 +101,36 @@ enum RouteKnowledge {
 }
 
 impl Routes {
-    /// The fleet file's static tree.
+    /// The fleet file's static tree, at the edge.
     pub fn tree(hops: impl IntoIterator<Item = (u32, NextHop)>) -> Self {
-        Self(Arc::new(RwLock::new(RouteKnowledge::Tree(
-            hops.into_iter().collect(),
-        ))))
+        Self {
+            known: Arc::new(RwLock::new(RouteKnowledge::Tree(
+                hops.into_iter().collect(),
+            ))),
+            at: NextHop::Edge,
+        }
     }
 
-    /// Only membership is known.
+    /// Only membership is known, at the edge.
     pub fn members(ids: impl IntoIterator<Item = u32>) -> Self {
-        Self(Arc::new(RwLock::new(RouteKnowledge::MembersOf(
-            ids.into_iter().collect(),
-        ))))
+        Self {
+            known: Arc::new(RwLock::new(RouteKnowledge::MembersOf(
+                ids.into_iter().collect(),
+            ))),
+            at: NextHop::Edge,
+        }
+    }
+
+    /// The same knowledge, checked at `at` (a relay: `NextHop::Uav(me)`).
+    #[must_use]
+    pub fn at(mut self, at: NextHop) -> Self {
+        self.at = at;
+        self
     }
 
     /// A new plan's tree replaces what was known.
     pub fn replace(&self, hops: impl IntoIterator<Item = (u32, NextHop)>) {
-        *self.0.write().unwrap_or_else(PoisonError::into_inner) =
+        *self.known.write().unwrap_or_else(PoisonError::into_inner) =
             RouteKnowledge::Tree(hops.into_iter().collect());
     }
 
@@ -104,7 +138,7 @@ impl Routes {
     /// [`Routes::replace`] settles on one.
     pub fn also(&self, hops: impl IntoIterator<Item = (u32, NextHop)>) {
         let new: BTreeMap<u32, NextHop> = hops.into_iter().collect();
-        let mut k = self.0.write().unwrap_or_else(PoisonError::into_inner);
+        let mut k = self.known.write().unwrap_or_else(PoisonError::into_inner);
         *k = match std::mem::take(&mut *k) {
             RouteKnowledge::Tree(old) => RouteKnowledge::Trees(vec![old, new]),
             RouteKnowledge::Trees(mut v) => {
@@ -115,26 +149,27 @@ impl Routes {
         };
     }
 
+    /// Whether `peer` may hand this node a task of `origin`.
     pub fn allows(&self, peer: u32, origin: u32) -> bool {
-        fn through(t: &BTreeMap<u32, NextHop>, peer: u32, origin: u32) -> bool {
-            let mut at = origin;
+        /// `peer` is on `origin`'s route and its next hop is `here`.
+        fn last_hop(t: &BTreeMap<u32, NextHop>, here: NextHop, peer: u32, origin: u32) -> bool {
+            let mut cur = origin;
             for _ in 0..=t.len() {
-                match t.get(&at) {
-                    Some(NextHop::Uav(p)) if *p == peer => return true,
-                    Some(NextHop::Uav(p)) => at = *p,
+                if cur == peer {
+                    return t.get(&peer) == Some(&here);
+                }
+                match t.get(&cur) {
+                    Some(NextHop::Uav(p)) => cur = *p,
                     _ => return false,
                 }
             }
             false
         }
-        if peer == origin {
-            return true;
-        }
-        match &*self.0.read().unwrap_or_else(PoisonError::into_inner) {
+        match &*self.known.read().unwrap_or_else(PoisonError::into_inner) {
             RouteKnowledge::Members => true,
-            RouteKnowledge::MembersOf(m) => m.contains(&origin),
-            RouteKnowledge::Tree(t) => through(t, peer, origin),
-            RouteKnowledge::Trees(v) => v.iter().any(|t| through(t, peer, origin)),
+            RouteKnowledge::MembersOf(m) => peer == origin || m.contains(&origin),
+            RouteKnowledge::Tree(t) => last_hop(t, self.at, peer, origin),
+            RouteKnowledge::Trees(v) => v.iter().any(|t| last_hop(t, self.at, peer, origin)),
         }
     }
 }
@@ -144,20 +179,33 @@ mod tests {
     use super::*;
 
     #[test]
-    fn routes_allow_own_frames_and_frames_of_the_subtree() {
+    fn routes_allow_the_last_hop_of_each_route_and_nothing_else() {
         // 5 -> 3 -> 1 -> edge, 4 -> 2 -> edge
-        let r = Routes::tree([
+        let tree = [
             (1, NextHop::Edge),
             (2, NextHop::Edge),
             (3, NextHop::Uav(1)),
             (4, NextHop::Uav(2)),
             (5, NextHop::Uav(3)),
-        ]);
-        assert!(r.allows(4, 4));
-        assert!(r.allows(1, 5) && r.allows(3, 5) && r.allows(2, 4));
+        ];
+        let r = Routes::tree(tree);
+        // At the edge: only 1 and 2 hand over tasks, each its subtree's.
+        assert!(r.allows(1, 1) && r.allows(1, 3) && r.allows(1, 5));
+        assert!(r.allows(2, 2) && r.allows(2, 4));
         assert!(!r.allows(2, 5), "5 does not route through 2");
-        assert!(!r.allows(5, 3), "a child cannot speak for its parent");
+        assert!(
+            !r.allows(3, 5),
+            "3 is on 5's route, but its next hop is 1, not the edge"
+        );
+        assert!(!r.allows(5, 5), "5 skipping its relays");
         assert!(!r.allows(1, 99), "unknown origin");
+        // At relay 3: only 5. At relay 1: 3 with its subtree.
+        let at3 = Routes::tree(tree).at(NextHop::Uav(3));
+        assert!(at3.allows(5, 5) && !at3.allows(4, 4) && !at3.allows(1, 5));
+        let at1 = Routes::tree(tree).at(NextHop::Uav(1));
+        assert!(at1.allows(3, 3) && at1.allows(3, 5));
+        assert!(!at1.allows(5, 5), "5 skipping relay 3");
+        assert!(!at1.allows(1, 1), "a relay handing its tasks to itself");
         // During a push both the old and the new tree are allowed …
         r.also([(5, NextHop::Uav(2)), (2, NextHop::Edge)]);
         assert!(r.allows(2, 5) && r.allows(1, 5));
@@ -166,6 +214,6 @@ mod tests {
         r.replace([(5, NextHop::Uav(2)), (2, NextHop::Edge)]);
         assert!(r.allows(2, 5) && !r.allows(1, 5));
         let m = Routes::members([1, 2, 3]);
-        assert!(m.allows(1, 3) && !m.allows(1, 9));
+        assert!(m.allows(1, 3) && m.allows(9, 9) && !m.allows(1, 9));
     }
 }

@@ -147,6 +147,31 @@ fn certs_in(path: &Path) -> Result<Vec<CertificateDer<'static>>, TlsError> {
     Ok(certs)
 }
 
+/// Refuses a private key that others than its owner may read (as ssh
+/// does): on a companion computer shared with other services, a key
+/// readable by its group is a key others can copy.
+fn private_to_owner(path: &Path) -> Result<(), TlsError> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(path)
+            .map_err(|e| file_err(path, format!("cannot read the private key: {e}")))?
+            .permissions()
+            .mode();
+        if mode & 0o077 != 0 {
+            return Err(file_err(
+                path,
+                format!(
+                    "private key is readable by others (mode {:o}); run `chmod 600 {}`",
+                    mode & 0o777,
+                    path.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The revocation list's file name in the certificate folder.
 pub const CRL_FILE: &str = "crl.pem";
 
@@ -223,6 +248,7 @@ impl FleetTls {
                 format!("certificate is for {named}, expected {me}"),
             ));
         }
+        private_to_owner(&key_path)?;
         let key = PrivateKeyDer::from_pem_file(&key_path)
             .map_err(|e| file_err(&key_path, format!("cannot read the private key: {e}")))?;
         Ok(Self {
@@ -247,15 +273,20 @@ pub mod certs {
 
     use super::{CRL_FILE, Identity, TlsError, certs_in, crls_in, file_err};
 
+    /// Writes a private key readable by its owner only, from the first
+    /// byte (created with mode 0600, not chmod-ed after the write).
     fn write_private(path: &Path, text: &str) -> Result<(), TlsError> {
-        std::fs::write(path, text).map_err(|e| file_err(path, e))?;
+        use std::io::Write;
+        let _ = std::fs::remove_file(path);
+        let mut o = std::fs::OpenOptions::new();
+        o.write(true).create_new(true);
         #[cfg(unix)]
         {
-            use std::os::unix::fs::PermissionsExt;
-            std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))
-                .map_err(|e| file_err(path, e))?;
+            use std::os::unix::fs::OpenOptionsExt;
+            o.mode(0o600);
         }
-        Ok(())
+        let mut f = o.open(path).map_err(|e| file_err(path, e))?;
+        f.write_all(text.as_bytes()).map_err(|e| file_err(path, e))
     }
 
     fn validity(p: &mut CertificateParams, days: i64) {
@@ -379,7 +410,8 @@ pub mod certs {
         revoked.push(RevokedCertParams {
             serial_number: SerialNumber::from_slice(&serial),
             revocation_time: now,
-            reason_code: Some(RevocationReason::Superseded),
+            // A revoked UAV is one whose key is out of our hands.
+            reason_code: Some(RevocationReason::KeyCompromise),
             invalidity_date: None,
         });
         let params = CertificateRevocationListParams {
@@ -434,6 +466,30 @@ mod tests {
         assert!(e.contains("uav-13.pem") && e.contains("UAV 12"), "{e}");
         // A second CA over the first is refused.
         assert!(certs::init(&dir, 30).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn keys_are_written_private_and_a_readable_key_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scratch("modes");
+        certs::init(&dir, 30).unwrap();
+        certs::issue(&dir, Identity::Uav(5), 30).unwrap();
+        for k in ["ca.key", "uav-5.key"] {
+            let mode = std::fs::metadata(dir.join(k)).unwrap().permissions().mode();
+            assert_eq!(mode & 0o777, 0o600, "{k}");
+        }
+        assert!(FleetTls::load(&dir, Identity::Uav(5)).is_ok());
+        let key = dir.join("uav-5.key");
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o640)).unwrap();
+        let e = FleetTls::load(&dir, Identity::Uav(5))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("uav-5.key") && e.contains("mode 640") && e.contains("chmod 600"),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -18,9 +18,17 @@
 //! - An uplink checks that the server is the next hop it meant (the DNS
 //!   name `edge.a2uav` or `uav-N.a2uav`), so a stolen address cannot pose
 //!   as a relay.
-//! - A handshake must finish within [`HANDSHAKE_TIMEOUT`] (or the
-//!   configured bound): a peer that opens a connection and stalls holds one
-//!   task and one socket for at most that long.
+//! - A handshake must finish within [`HANDSHAKE_TIMEOUT`]: a peer that
+//!   opens a connection and stalls holds one task and one socket for at
+//!   most that long.
+//! - After its checks a listener sends one byte, [`ADMITTED`], and nothing
+//!   else ever. In TLS 1.3 a client's handshake ends before the server has
+//!   judged the client's certificate, so without it an uplink with a
+//!   revoked or expired certificate would think itself connected and lose
+//!   its first task; it waits for the byte instead, and a refusal is a
+//!   failed connect carrying the server's alert. (Nothing else is sent:
+//!   bytes an uplink leaves unread turn its close into a TCP reset, which
+//!   discards its last frames in flight. Hence no session tickets either.)
 
 use std::fmt;
 use std::io;
@@ -28,6 +36,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use rustls::pki_types::ServerName;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio_rustls::{TlsAcceptor, TlsConnector, client, server};
 
@@ -40,6 +49,9 @@ pub const TCP_ALPN: &[u8] = b"a2uav-tasks-tcp/1";
 
 /// An uplink's TLS connection.
 pub type ClientStream = client::TlsStream<TcpStream>;
+
+/// The listener's verdict after a handshake: admitted.
+pub const ADMITTED: u8 = 0x01;
 
 /// How long a peer may take to finish its handshake.
 pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
@@ -131,39 +143,54 @@ impl TcpTls {
         &self,
         tcp: TcpStream,
     ) -> Result<(server::TlsStream<TcpStream>, Identity), Refused> {
-        let hs = tokio::time::timeout(self.handshake_timeout, self.acceptor.accept(tcp)).await;
-        let stream = match hs {
-            Err(_) => {
-                return Err(refused(
+        let judged = async {
+            let mut stream = self
+                .acceptor
+                .accept(tcp)
+                .await
+                .map_err(|e| refused(handshake_refusal(&e), e))?;
+            let id = peer_uav(&stream)?;
+            let said = async {
+                stream.write_all(&[ADMITTED]).await?;
+                stream.flush().await
+            };
+            said.await.map_err(|e| refused(Refusal::Handshake, e))?;
+            Ok((stream, id))
+        };
+        tokio::time::timeout(self.handshake_timeout, judged)
+            .await
+            .unwrap_or_else(|_| {
+                Err(refused(
                     Refusal::SlowHandshake,
                     format!("no TLS handshake within {:?}", self.handshake_timeout),
-                ));
-            }
-            Ok(Err(e)) => return Err(refused(handshake_refusal(&e), e)),
-            Ok(Ok(s)) => s,
-        };
-        let leaf = stream
-            .get_ref()
-            .1
-            .peer_certificates()
-            .and_then(|c| c.first())
-            .ok_or_else(|| refused(Refusal::Handshake, "peer presented no certificate"))?;
-        match Identity::from_cert(leaf) {
-            Ok(id @ Identity::Uav(_)) => Ok((stream, id)),
-            Ok(Identity::Edge) => Err(refused(
-                Refusal::NotFleetUav,
-                "the edge's certificate cannot send tasks",
-            )),
-            Err(e) => Err(refused(Refusal::NotFleetUav, e)),
-        }
+                ))
+            })
     }
 
-    /// Client side: the handshake with `to` (its certificate must name it),
-    /// bounded in time.
+    /// Client side: the handshake with `to` (its certificate must name it)
+    /// and `to`'s verdict on ours ([`ADMITTED`]), bounded in time.
     pub async fn connect(&self, tcp: TcpStream, to: Identity) -> io::Result<ClientStream> {
         let name = ServerName::try_from(to.dns_name())
             .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
-        tokio::time::timeout(self.handshake_timeout, self.connector.connect(name, tcp))
+        let admitted = async {
+            let mut s = self.connector.connect(name, tcp).await?;
+            let mut verdict = [0u8; 1];
+            match s.read_exact(&mut verdict).await {
+                Ok(_) if verdict[0] == ADMITTED => Ok(s),
+                Ok(_) => Err(io::Error::new(
+                    io::ErrorKind::InvalidData,
+                    format!(
+                        "{to} answered with {:#04x}, not a task listener's verdict",
+                        verdict[0]
+                    ),
+                )),
+                Err(e) => Err(io::Error::new(
+                    io::ErrorKind::PermissionDenied,
+                    format!("{to} refused our certificate: {e}"),
+                )),
+            }
+        };
+        tokio::time::timeout(self.handshake_timeout, admitted)
             .await
             .map_err(|_| {
                 io::Error::new(
@@ -177,8 +204,27 @@ impl TcpTls {
     }
 }
 
-/// Whether `peer` may send `frame`: its own task, or one whose route runs
-/// through it. The frame's origin is read from its header.
+/// The UAV a server-side stream's peer certificate names.
+fn peer_uav(stream: &server::TlsStream<TcpStream>) -> Result<Identity, Refused> {
+    let leaf = stream
+        .get_ref()
+        .1
+        .peer_certificates()
+        .and_then(|c| c.first())
+        .ok_or_else(|| refused(Refusal::Handshake, "peer presented no certificate"))?;
+    match Identity::from_cert(leaf) {
+        Ok(id @ Identity::Uav(_)) => Ok(id),
+        Ok(Identity::Edge) => Err(refused(
+            Refusal::NotFleetUav,
+            "the edge's certificate cannot send tasks",
+        )),
+        Err(e) => Err(refused(Refusal::NotFleetUav, e)),
+    }
+}
+
+/// Whether `peer` may hand this node `frame`: it is the hop right before
+/// this node on the route of the frame's origin (read from its header; see
+/// [`Routes::allows`]).
 pub fn admit(routes: &Routes, peer: Identity, frame: &[u8]) -> Result<u32, Refused> {
     let Identity::Uav(p) = peer else {
         return Err(refused(Refusal::NotFleetUav, "only UAVs send tasks"));
@@ -190,7 +236,9 @@ pub fn admit(routes: &Routes, peer: Identity, frame: &[u8]) -> Result<u32, Refus
     } else {
         Err(refused(
             Refusal::WrongOrigin,
-            format!("{peer} sent a task of UAV {origin}, whose route does not run through it"),
+            format!(
+                "{peer} sent a task of UAV {origin}: it is not the hop before this node on that UAV's route"
+            ),
         ))
     }
 }
@@ -323,8 +371,17 @@ mod tests {
             .to_string();
         assert!(e.contains("revoked already"), "{e}");
         let edge = node(&dir, Identity::Edge);
-        let (server, _) = handshake(&edge, &node(&dir, Identity::Uav(1)), Identity::Edge).await;
+        let (server, client) =
+            handshake(&edge, &node(&dir, Identity::Uav(1)), Identity::Edge).await;
         assert_eq!(server.unwrap_err().why, Refusal::Revoked);
+        // TLS 1.3: the client learns of the verdict from the listener, not
+        // from its own handshake (which ended before the server judged it).
+        let e = client.unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::PermissionDenied, "{e}");
+        assert!(
+            e.to_string().contains("edge refused our certificate"),
+            "{e}"
+        );
         // Others still get in, and a new certificate for UAV 1 too.
         let (server, _) = handshake(&edge, &node(&dir, Identity::Uav(2)), Identity::Edge).await;
         assert_eq!(server.unwrap(), Identity::Uav(2));
@@ -401,13 +458,18 @@ mod tests {
             .await
             .unwrap();
         accepted_rx.await.unwrap();
-        // Loopback delivers within the sender's write: anything the server
-        // sent is in our socket now. A zero timeout polls the peek once.
+        // Loopback delivers within the sender's write: whatever the server
+        // sent besides its verdict (which `connect` read) is in our socket
+        // now. A non-blocking peek asks the kernel, not the reactor.
+        let std = s.into_inner().0.into_std().unwrap();
+        std.set_nonblocking(true).unwrap();
         let mut b = [0u8; 64];
-        let unread = tokio::time::timeout(Duration::ZERO, s.get_ref().0.peek(&mut b)).await;
+        let unread = std.peek(&mut b);
         assert!(
-            unread.is_err(),
-            "the listener sent {unread:?} bytes after the handshake"
+            unread
+                .as_ref()
+                .is_err_and(|e| e.kind() == io::ErrorKind::WouldBlock),
+            "the listener sent {unread:?} bytes besides its verdict"
         );
         drop(server.await.unwrap());
         let _ = std::fs::remove_dir_all(&dir);

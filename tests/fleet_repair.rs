@@ -22,6 +22,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use a2uav_common::planning::qtable::QTable;
+use a2uav_common::wire::pki::{Identity, certs};
 use a2uav_tests::{Daemon, TempDir, bin, datasets, free_port, model_env, repo};
 use serde_json::Value;
 
@@ -42,9 +43,13 @@ const LOST_AFTER_S: f64 = 3.0;
 /// repair and an operator's new target (25 s).
 const TASKS: u64 = 200;
 
+/// As `config/fleet-mavlink.toml`: TLS with the fleet CA on every TCP hop,
+/// so repairs and re-plans also move authenticated links (the edge checks
+/// every frame against the old and the new tree while a plan rolls out).
 fn fleet_toml(edge_data: u16, mav: u16, ports: &BTreeMap<u32, u16>) -> String {
     let mut s = format!(
-        "deadline_ms = 1000\n[edge]\ndata_addr = \"127.0.0.1:{edge_data}\"\n[mavlink]\nedge = \"127.0.0.1:{mav}\"\naltitude_m = 15.0\n"
+        "deadline_ms = 1000\n[edge]\ndata_addr = \"127.0.0.1:{edge_data}\"\n[mavlink]\nedge = \"127.0.0.1:{mav}\"\naltitude_m = 15.0\n\
+         [certs]\ndir = \"certs\"\n[tcp]\ntls = true\n"
     );
     for (id, port) in ports {
         s += &format!(
@@ -110,6 +115,12 @@ fn start_with(
     let (edge_data, mav) = (free_port(), free_port());
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, fleet_toml(edge_data, mav, &ports)).unwrap();
+    let certs = dir.path("certs");
+    certs::init(&certs, 30).unwrap();
+    certs::issue(&certs, Identity::Edge, 30).unwrap();
+    for &id in ids {
+        certs::issue(&certs, Identity::Uav(id), 30).unwrap();
+    }
     let mission = dir.path("mission.toml");
     std::fs::write(&mission, mission_text).unwrap();
     let q = dir.path("q.json");
@@ -261,8 +272,10 @@ fn stop_leaves_first(
         }
     }
     assert!(f.edge.terminate(Duration::from_secs(30)).success());
-    let report =
+    let report: Value =
         serde_json::from_str(&std::fs::read_to_string(f.dir.path("report.json")).unwrap()).unwrap();
+    // No frame of a re-routed UAV was refused at the edge.
+    assert_eq!(report["refusals"], serde_json::json!({}), "{report}");
     (report, assignments, stats)
 }
 
@@ -764,6 +777,8 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
     // One report over both edges: the record's equals the last edge's.
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(f.dir.path("report.json")).unwrap()).unwrap();
+    // The relays' TLS links to the new edge were admitted.
+    assert_eq!(report["refusals"], serde_json::json!({}), "{report}");
     let rec = recorded(&db);
     assert_eq!(rec["report"]["overall"], report["overall"]);
     assert_eq!(rec["runs"].as_array().unwrap().len(), 2);

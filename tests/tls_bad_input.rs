@@ -138,11 +138,19 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
         let mut plain = TcpStream::connect(addr).await.unwrap();
         plain.write_all(&frame(1, 50)).await.unwrap();
         closed_by_edge(plain, "plain TCP").await;
-        // 2. Another CA: the edge refuses the client's certificate (and the
-        // client, trusting its own CA, the edge's).
+        // 2. Another CA (its folder holds our ca.pem, so it trusts the
+        // edge): the edge refuses the client's certificate.
         let refused = |r: std::io::Result<ClientStream>| r.map(drop).unwrap_err();
         let e = refused(send_as(&rogue, Identity::Uav(1), addr, &[frame(1, 51)]).await);
-        assert!(e.to_string().contains("certificate"), "another CA: {e}");
+        assert_eq!(
+            e.kind(),
+            std::io::ErrorKind::PermissionDenied,
+            "another CA: {e}"
+        );
+        assert!(
+            e.to_string().contains("edge did not admit us"),
+            "another CA: {e}"
+        );
         // 3. Expired, 4. revoked (the lost UAV's own, otherwise valid,
         // certificate): the client learns of the edge's verdict at connect.
         for (dir, who, what) in [(&expired, 2, "expired"), (&stolen, 4, "revoked")] {
@@ -153,7 +161,7 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
                 "{what}: {e}"
             );
             assert!(
-                e.to_string().contains("edge refused our certificate"),
+                e.to_string().contains("edge did not admit us"),
                 "{what}: {e}"
             );
         }

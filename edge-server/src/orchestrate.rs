@@ -735,6 +735,11 @@ pub async fn run(
     // measures, and checks QUIC peers against the routes it pushes.
     let shared = crate::config::Shared::for_config(&cfg);
     let routes = shared.routes.clone();
+    // Under MAVLink control the fleet file's routes are only a fallback the
+    // UAVs do not follow, and a restarted edge's fleet may still fly the
+    // previous plan: until this edge plans or adopts a formation it knows
+    // only who belongs to the mission (see docs/security.md).
+    routes.members_only(m.mission.uavs.iter().map(|u| u.id));
     let mut ctl = Running::start(
         &m.endpoint,
         m.key.as_ref(),

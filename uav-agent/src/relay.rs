@@ -168,7 +168,8 @@ async fn read_child<S: AsyncRead + Unpin>(
                 return;
             }
             Err(e) => {
-                warn!(%peer, error = %e, "closing child connection");
+                let identity = authenticated.as_ref().map(|(id, _)| id.to_string());
+                warn!(%peer, identity = identity.as_deref().unwrap_or("-"), error = %e, "closing child connection");
                 stats.update(|s| s.bad_child_connections += 1);
                 return;
             }

@@ -128,6 +128,13 @@ impl Routes {
         self
     }
 
+    /// Back to membership only: the tree being flown is not known (an edge
+    /// that has just started among UAVs that may fly an earlier plan).
+    pub fn members_only(&self, ids: impl IntoIterator<Item = u32>) {
+        *self.known.write().unwrap_or_else(PoisonError::into_inner) =
+            RouteKnowledge::MembersOf(ids.into_iter().collect());
+    }
+
     /// A new plan's tree replaces what was known.
     pub fn replace(&self, hops: impl IntoIterator<Item = (u32, NextHop)>) {
         *self.known.write().unwrap_or_else(PoisonError::into_inner) =
@@ -165,11 +172,40 @@ impl Routes {
             }
             false
         }
+        /// The same over the union of several trees' links: while a plan
+        /// is rolled out each UAV follows the old tree or the new one, so a
+        /// frame's real path may mix them (a watcher's frame still queued
+        /// at its old relay leaves by that relay's new link).
+        fn last_hop_any(
+            v: &[BTreeMap<u32, NextHop>],
+            here: NextHop,
+            peer: u32,
+            origin: u32,
+        ) -> bool {
+            if !v.iter().any(|t| t.get(&peer) == Some(&here)) {
+                return false;
+            }
+            let mut seen = std::collections::BTreeSet::from([origin]);
+            let mut todo = vec![origin];
+            while let Some(cur) = todo.pop() {
+                if cur == peer {
+                    return true;
+                }
+                for t in v {
+                    if let Some(NextHop::Uav(p)) = t.get(&cur) {
+                        if seen.insert(*p) {
+                            todo.push(*p);
+                        }
+                    }
+                }
+            }
+            false
+        }
         match &*self.known.read().unwrap_or_else(PoisonError::into_inner) {
             RouteKnowledge::Members => true,
             RouteKnowledge::MembersOf(m) => peer == origin || m.contains(&origin),
             RouteKnowledge::Tree(t) => last_hop(t, self.at, peer, origin),
-            RouteKnowledge::Trees(v) => v.iter().any(|t| last_hop(t, self.at, peer, origin)),
+            RouteKnowledge::Trees(v) => last_hop_any(v, self.at, peer, origin),
         }
     }
 }
@@ -213,6 +249,37 @@ mod tests {
         // … then the new one alone.
         r.replace([(5, NextHop::Uav(2)), (2, NextHop::Edge)]);
         assert!(r.allows(2, 5) && !r.allows(1, 5));
+        // A re-plan whose paths mix while it rolls out: old W(7) → A(8) →
+        // C(9) → edge; new W → B(6) → edge and A → edge. W's frame still
+        // queued at A leaves by A's new link: A → edge is in the new tree,
+        // W → A in the old one.
+        let mix = Routes::tree([
+            (7, NextHop::Uav(8)),
+            (8, NextHop::Uav(9)),
+            (9, NextHop::Edge),
+        ]);
+        assert!(!mix.allows(8, 7), "before the plan A hands W's tasks to C");
+        mix.also([
+            (7, NextHop::Uav(6)),
+            (6, NextHop::Edge),
+            (8, NextHop::Edge),
+            (9, NextHop::Edge),
+        ]);
+        assert!(mix.allows(8, 7) && mix.allows(6, 7) && mix.allows(9, 7));
+        assert!(
+            !mix.allows(7, 7),
+            "W never hands its tasks to the edge itself"
+        );
+        mix.replace([
+            (7, NextHop::Uav(6)),
+            (6, NextHop::Edge),
+            (8, NextHop::Edge),
+            (9, NextHop::Edge),
+        ]);
+        assert!(!mix.allows(8, 7) && mix.allows(6, 7), "the new tree alone");
+        // An edge that does not know which tree is flown knows members.
+        mix.members_only([6, 7, 8, 9]);
+        assert!(mix.allows(9, 7) && !mix.allows(9, 99));
         let m = Routes::members([1, 2, 3]);
         assert!(m.allows(1, 3) && m.allows(9, 9) && !m.allows(1, 9));
     }

@@ -18,17 +18,20 @@
 //! - An uplink checks that the server is the next hop it meant (the DNS
 //!   name `edge.a2uav` or `uav-N.a2uav`), so a stolen address cannot pose
 //!   as a relay.
-//! - A handshake must finish within [`HANDSHAKE_TIMEOUT`]: a peer that
-//!   opens a connection and stalls holds one task and one socket for at
-//!   most that long.
+//! - A handshake must finish within [`HANDSHAKE_TIMEOUT`] (or the bound
+//!   given to [`TcpTls::with_handshake_timeout`]): a peer that opens a
+//!   connection and stalls holds one task and one socket for at most that
+//!   long.
 //! - After its checks a listener sends one byte, [`ADMITTED`], and nothing
 //!   else ever. In TLS 1.3 a client's handshake ends before the server has
 //!   judged the client's certificate, so without it an uplink with a
 //!   revoked or expired certificate would think itself connected and lose
 //!   its first task; it waits for the byte instead, and a refusal is a
-//!   failed connect carrying the server's alert. (Nothing else is sent:
+//!   failed connect carrying the server's alert. Nothing is sent after it:
 //!   bytes an uplink leaves unread turn its close into a TCP reset, which
-//!   discards its last frames in flight. Hence no session tickets either.)
+//!   discards its last frames in flight. (No session tickets either; the
+//!   uplink's read of the verdict would consume them, but they buy
+//!   nothing on connections that live for a whole plan.)
 
 use std::fmt;
 use std::io;
@@ -45,7 +48,9 @@ use crate::wire::pki::{FleetTls, Identity, TlsError};
 use crate::wire::uav_to_edge::peek_route;
 
 /// ALPN of task frames over TLS on TCP (QUIC's is `a2uav-tasks/1`).
-pub const TCP_ALPN: &[u8] = b"a2uav-tasks-tcp/1";
+/// Version 2: the listener sends its verdict ([`ADMITTED`]) after the
+/// handshake; a peer of version 1 would wait for it or leave it unread.
+pub const TCP_ALPN: &[u8] = b"a2uav-tasks-tcp/2";
 
 /// An uplink's TLS connection.
 pub type ClientStream = client::TlsStream<TcpStream>;
@@ -186,7 +191,9 @@ impl TcpTls {
                 )),
                 Err(e) => Err(io::Error::new(
                     io::ErrorKind::PermissionDenied,
-                    format!("{to} refused our certificate: {e}"),
+                    format!(
+                        "{to} did not admit us (our certificate refused, or the listener closed): {e}"
+                    ),
                 )),
             }
         };
@@ -378,10 +385,7 @@ mod tests {
         // from its own handshake (which ended before the server judged it).
         let e = client.unwrap_err();
         assert_eq!(e.kind(), io::ErrorKind::PermissionDenied, "{e}");
-        assert!(
-            e.to_string().contains("edge refused our certificate"),
-            "{e}"
-        );
+        assert!(e.to_string().contains("edge did not admit us"), "{e}");
         // Others still get in, and a new certificate for UAV 1 too.
         let (server, _) = handshake(&edge, &node(&dir, Identity::Uav(2)), Identity::Edge).await;
         assert_eq!(server.unwrap(), Identity::Uav(2));

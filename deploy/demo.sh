@@ -113,9 +113,13 @@ for id in "${watchers[@]}"; do
     grep -q generation_done "$out/uav$id.out" && break; sleep 0.1
   done
 done
-echo "[demo] watchers done; stopping leaves first"
+echo "[demo] watchers done; stopping the fleet, then the edge"
 sleep 1
-for p in "${agent_pids[@]}"; do kill -TERM "$p"; wait "$p" || true; done
+# All UAVs at once: stopped one by one they would fall silent for longer
+# than the edge's lost_after (3 s) while the rest is still flying, and the
+# edge would repair a formation that is being shut down.
+for p in "${agent_pids[@]}"; do kill -TERM "$p"; done
+for p in "${agent_pids[@]}"; do wait "$p" || true; done
 kill -TERM "$edge_pid"; wait "$edge_pid" || true
 pids=()
 

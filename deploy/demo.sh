@@ -18,7 +18,7 @@
 # relay 2), no control plane.
 #
 # Each watcher sends TASKS tasks (default 240, 10 s at 24 fps); then
-# everything is stopped with SIGTERM, leaves first, and the edge prints its
+# every UAV is stopped with SIGTERM at once, then the edge, which prints its
 # report.
 #
 #   deploy/demo.sh                    # defaults

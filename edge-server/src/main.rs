@@ -82,7 +82,10 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    daemon::init_tracing("info,ort=warn", cli.log_json);
+    // HiGHS reports "reached the time limit" as a warning on every
+    // time-limited Opt solve (an expected outcome: the plan carries the
+    // MIP gap); it flooded sweep logs. RUST_LOG overrides this default.
+    daemon::init_tracing("info,ort=warn,highs=error", cli.log_json);
     // `plan check` answers with its own exit status: 1 = violations.
     if let Command::Plan(PlanArgs {
         command:

@@ -186,29 +186,18 @@ impl ServeConfig {
             None => None,
         };
         let fleet_deadline = fleet.as_ref().map(|f| f.deadline_ms);
-        let (tls, fleet_tree) =
-            match (&fleet, &s.fleet) {
-                (Some(f), Some(path)) => {
-                    let tls = match f.certs_dir(path) {
-                        Some(dir) => Some(FleetTls::load(&dir, Identity::Edge).map_err(|e| {
-                            anyhow::anyhow!("{}: [certs] dir: {e}", path.display())
-                        })?),
-                        None => None,
-                    };
-                    let tcp_tls = match (&tls, f.tcp_tls()) {
-                        (Some(t), true) => Some(TcpTls::new(t).map_err(|e| {
-                            anyhow::anyhow!("{}: [certs] dir: {e}", path.display())
-                        })?),
-                        _ => None,
-                    };
-                    (
-                        (tls, tcp_tls),
-                        Some(f.uavs.iter().map(|u| (u.id, u.next_hop)).collect()),
-                    )
+        let (mut tls, mut tcp_tls, mut fleet_tree) = (None, None, None);
+        if let (Some(f), Some(path)) = (&fleet, &s.fleet) {
+            let certs_err = |e| anyhow::anyhow!("{}: [certs] dir: {e}", path.display());
+            if let Some(dir) = f.certs_dir(path) {
+                let t = FleetTls::load(&dir, Identity::Edge).map_err(certs_err)?;
+                if f.tcp_tls() {
+                    tcp_tls = Some(TcpTls::new(&t).map_err(certs_err)?);
                 }
-                _ => ((None, None), None),
-            };
-        let (tls, tcp_tls) = tls;
+                tls = Some(t);
+            }
+            fleet_tree = Some(f.uavs.iter().map(|u| (u.id, u.next_hop)).collect());
+        }
         let deadline_ms = s.deadline_ms.or(fleet_deadline).ok_or_else(|| {
             anyhow::anyhow!(
                 "no deadline: pass --deadline-ms, set `deadline_ms` in edge.toml, or give --fleet"

@@ -6,9 +6,10 @@
 //! keep going. Frames accepted before the bad one stay queued.
 //!
 //! With `[tcp] tls = true` a child must first complete a TLS 1.3 handshake
-//! with a fleet certificate (bounded in time) and may then relay only
-//! frames whose origin routes through it ([`a2uav_common::wire::tls`]);
-//! a frame keeps its origin, so a relay cannot mint tasks for another UAV.
+//! with a fleet certificate (bounded in time) and may then hand over only
+//! frames whose route reaches this relay through it
+//! ([`a2uav_common::wire::tls`]; with plans over MAVLink the relay knows
+//! only the fleet's members and leaves that check to the edge).
 
 use std::net::SocketAddr;
 

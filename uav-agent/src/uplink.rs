@@ -87,21 +87,13 @@ pub struct UplinkConfig {
 /// The connection to the next hop, plain or TLS.
 type Conn = Box<dyn AsyncWrite + Unpin + Send>;
 
-/// Who the next hop's certificate must name.
-fn identity(hop: NextHop) -> Identity {
-    match hop {
-        NextHop::Edge => Identity::Edge,
-        NextHop::Uav(n) => Identity::Uav(n),
-    }
-}
-
 /// Connects to `target` (and, with TLS, authenticates it as `hop`).
 async fn connect(target: &str, hop: NextHop, tls: Option<&TcpTls>) -> std::io::Result<Conn> {
     let s = TcpStream::connect(target).await?;
     let _ = s.set_nodelay(true);
     Ok(match tls {
         None => Box::new(s),
-        Some(t) => Box::new(t.connect(s, identity(hop)).await?),
+        Some(t) => Box::new(t.connect(s, Identity::from(hop)).await?),
     })
 }
 

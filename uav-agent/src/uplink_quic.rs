@@ -29,13 +29,6 @@ use crate::uplink::{Backoff, QueuedTask, UplinkConfig, Upstream};
 /// Streams in flight at once (the connection allows 256).
 const IN_FLIGHT: usize = 128;
 
-fn server_name(hop: NextHop) -> String {
-    match hop {
-        NextHop::Edge => Identity::Edge.dns_name(),
-        NextHop::Uav(n) => Identity::Uav(n).dns_name(),
-    }
-}
-
 async fn resolve(addr: &str) -> Option<SocketAddr> {
     tokio::net::lookup_host(addr).await.ok()?.next()
 }
@@ -197,7 +190,7 @@ pub async fn run(
             conn = None;
         }
         if conn.is_none() {
-            let name = server_name(target.hop);
+            let name = Identity::from(target.hop).dns_name();
             let connected = match resolve(&target.addr).await {
                 Some(a) => match endpoint.connect(a, &name) {
                     Ok(c) => timeout(Duration::from_secs(3), c)

@@ -158,24 +158,11 @@ impl Routes {
 
     /// Whether `peer` may hand this node a task of `origin`.
     pub fn allows(&self, peer: u32, origin: u32) -> bool {
-        /// `peer` is on `origin`'s route and its next hop is `here`.
-        fn last_hop(t: &BTreeMap<u32, NextHop>, here: NextHop, peer: u32, origin: u32) -> bool {
-            let mut cur = origin;
-            for _ in 0..=t.len() {
-                if cur == peer {
-                    return t.get(&peer) == Some(&here);
-                }
-                match t.get(&cur) {
-                    Some(NextHop::Uav(p)) => cur = *p,
-                    _ => return false,
-                }
-            }
-            false
-        }
-        /// The same over the union of several trees' links: while a plan
-        /// is rolled out each UAV follows the old tree or the new one, so a
-        /// frame's real path may mix them (a watcher's frame still queued
-        /// at its old relay leaves by that relay's new link).
+        /// `peer` is on `origin`'s route and its next hop is `here`, over the
+        /// union of the trees' links: while a plan is rolled out each UAV
+        /// follows the old tree or the new one, so a frame's real path may
+        /// mix them (a watcher's frame still queued at its old relay leaves
+        /// by that relay's new link). With one tree this is its route.
         fn last_hop_any(
             v: &[BTreeMap<u32, NextHop>],
             here: NextHop,
@@ -204,7 +191,7 @@ impl Routes {
         match &*self.known.read().unwrap_or_else(PoisonError::into_inner) {
             RouteKnowledge::Members => true,
             RouteKnowledge::MembersOf(m) => peer == origin || m.contains(&origin),
-            RouteKnowledge::Tree(t) => last_hop(t, self.at, peer, origin),
+            RouteKnowledge::Tree(t) => last_hop_any(std::slice::from_ref(t), self.at, peer, origin),
             RouteKnowledge::Trees(v) => last_hop_any(v, self.at, peer, origin),
         }
     }

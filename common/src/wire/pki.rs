@@ -31,7 +31,22 @@ pub enum Identity {
     Uav(u32),
 }
 
+impl From<crate::planning::vocabulary::NextHop> for Identity {
+    /// Whose certificate a next hop must present.
+    fn from(hop: crate::planning::vocabulary::NextHop) -> Self {
+        match hop {
+            crate::planning::vocabulary::NextHop::Edge => Self::Edge,
+            crate::planning::vocabulary::NextHop::Uav(n) => Self::Uav(n),
+        }
+    }
+}
+
 impl Identity {
+    /// Reads the identity from a peer's certificate chain (its leaf).
+    pub fn from_chain(chain: &[CertificateDer<'_>]) -> Result<Self, String> {
+        Self::from_cert(chain.first().ok_or("empty certificate chain")?)
+    }
+
     /// The DNS name in the certificate.
     pub fn dns_name(self) -> String {
         match self {

@@ -97,8 +97,7 @@ pub fn peer_identity(conn: &quinn::Connection) -> Result<Identity, String> {
     let certs = any
         .downcast::<Vec<CertificateDer<'static>>>()
         .map_err(|_| "unexpected peer identity type")?;
-    let leaf = certs.first().ok_or("empty certificate chain")?;
-    Identity::from_cert(leaf)
+    Identity::from_chain(&certs)
 }
 
 /// A frame that arrived whole on one QUIC stream and passed the checks.

@@ -12,9 +12,9 @@
 //! - A listener (the edge, or a relay) requires a client certificate from
 //!   the fleet CA that is not revoked and names a UAV, and then checks each
 //!   frame's origin against what it knows of the routes
-//!   ([`admit`], [`Routes`]): a UAV may send its own tasks and those whose
-//!   route runs through it, nothing else. A refused frame closes the
-//!   connection; the peer's identity is logged.
+//!   ([`admit`], [`Routes`]): a UAV may hand this node only tasks whose
+//!   route reaches it through that UAV (its own, or its subtree's). A
+//!   refused frame closes the connection; the peer's identity is logged.
 //! - An uplink checks that the server is the next hop it meant (the DNS
 //!   name `edge.a2uav` or `uav-N.a2uav`), so a stolen address cannot pose
 //!   as a relay.
@@ -67,13 +67,11 @@ pub struct TcpTls {
     acceptor: TlsAcceptor,
     connector: TlsConnector,
     handshake_timeout: Duration,
-    me: Identity,
 }
 
 impl fmt::Debug for TcpTls {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("TcpTls")
-            .field("me", &self.me)
             .field("handshake_timeout", &self.handshake_timeout)
             .finish_non_exhaustive()
     }
@@ -117,16 +115,14 @@ impl TcpTls {
     /// From this node's certificate, key, the fleet CA and its CRL.
     pub fn new(tls: &FleetTls) -> Result<Self, TlsError> {
         let mut server = tls.rustls_server(TCP_ALPN)?;
-        // No session tickets: an uplink only writes, and bytes it never
-        // reads turn its close into a TCP reset that discards its last
-        // frames in flight. (Sessions are long-lived; resumption would save
-        // one ~2 ms handshake per reconnect.)
+        // No session tickets: nothing for an uplink to read but the verdict
+        // (see the module doc), and nothing to resume on connections that
+        // live for a whole plan.
         server.send_tls13_tickets = 0;
         Ok(Self {
             acceptor: TlsAcceptor::from(Arc::new(server)),
             connector: TlsConnector::from(Arc::new(tls.rustls_client(TCP_ALPN)?)),
             handshake_timeout: HANDSHAKE_TIMEOUT,
-            me: tls.me,
         })
     }
 
@@ -135,11 +131,6 @@ impl TcpTls {
     pub fn with_handshake_timeout(mut self, t: Duration) -> Self {
         self.handshake_timeout = t;
         self
-    }
-
-    /// Whose certificate this node presents.
-    pub fn me(&self) -> Identity {
-        self.me
     }
 
     /// Server side: the handshake (bounded in time), then the peer's
@@ -213,13 +204,12 @@ impl TcpTls {
 
 /// The UAV a server-side stream's peer certificate names.
 fn peer_uav(stream: &server::TlsStream<TcpStream>) -> Result<Identity, Refused> {
-    let leaf = stream
+    let chain = stream
         .get_ref()
         .1
         .peer_certificates()
-        .and_then(|c| c.first())
         .ok_or_else(|| refused(Refusal::Handshake, "peer presented no certificate"))?;
-    match Identity::from_cert(leaf) {
+    match Identity::from_chain(chain) {
         Ok(id @ Identity::Uav(_)) => Ok(id),
         Ok(Identity::Edge) => Err(refused(
             Refusal::NotFleetUav,
@@ -316,7 +306,7 @@ mod tests {
             let (tcp, _) = l.accept().await.unwrap();
             match edge.accept(tcp).await {
                 Ok((mut s, id)) => {
-                    // Read one byte so the client's handshake completes.
+                    // Hold the connection until the client has written.
                     let mut b = [0u8; 1];
                     let _ = s.read(&mut b).await;
                     Ok(id)
@@ -437,11 +427,12 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
-    /// After the handshake a listener sends nothing a sender would have to
-    /// read. An uplink only writes; bytes left unread in its socket (TLS 1.3
-    /// session tickets, by rustls's default) turn its close into a TCP
-    /// reset, which discards what it had written and the next hop had not
-    /// yet received: the last tasks before a re-route or a shutdown.
+    /// After its verdict a listener sends nothing a sender would have to
+    /// read. An uplink only writes; bytes left unread in its socket turn
+    /// its close into a TCP reset, which discards what it had written and
+    /// the next hop had not yet received: the last tasks before a re-route
+    /// or a shutdown. (Before the verdict existed, rustls's default session
+    /// tickets were such bytes.)
     #[tokio::test]
     async fn a_listener_leaves_nothing_for_the_sender_to_read() {
         let dir = fleet("quiet");

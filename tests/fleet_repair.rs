@@ -22,8 +22,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use a2uav_common::planning::qtable::QTable;
-use a2uav_common::wire::pki::{Identity, certs};
-use a2uav_tests::{Daemon, TempDir, bin, datasets, free_port, model_env, repo};
+use a2uav_tests::{Daemon, TempDir, bin, datasets, fleet_certs, free_port, model_env, repo};
 use serde_json::Value;
 
 const IDS: [u32; 4] = [1, 2, 3, 4];
@@ -115,12 +114,7 @@ fn start_with(
     let (edge_data, mav) = (free_port(), free_port());
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, fleet_toml(edge_data, mav, &ports)).unwrap();
-    let certs = dir.path("certs");
-    certs::init(&certs, 30).unwrap();
-    certs::issue(&certs, Identity::Edge, 30).unwrap();
-    for &id in ids {
-        certs::issue(&certs, Identity::Uav(id), 30).unwrap();
-    }
+    fleet_certs(&dir.path("certs"), ids);
     let mission = dir.path("mission.toml");
     std::fs::write(&mission, mission_text).unwrap();
     let q = dir.path("q.json");

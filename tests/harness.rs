@@ -326,6 +326,17 @@ pub fn free_port() -> u16 {
     panic!("no free loopback port in {LOW}..{}", LOW + SPAN);
 }
 
+/// A fleet CA in `dir` with certificates for the edge and `uavs` (30
+/// days), as `a2uav-edge certs init` and `issue` write them.
+pub fn fleet_certs(dir: &Path, uavs: &[u32]) {
+    use a2uav_common::wire::pki::{Identity, certs};
+    certs::init(dir, 30).unwrap();
+    certs::issue(dir, Identity::Edge, 30).unwrap();
+    for &id in uavs {
+        certs::issue(dir, Identity::Uav(id), 30).unwrap();
+    }
+}
+
 /// The Python of the setup script's venv (pymavlink, mavsdk for interop tests).
 pub fn python() -> PathBuf {
     let home = std::env::var("A2UAV_HOME").map_or_else(

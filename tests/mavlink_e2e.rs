@@ -20,8 +20,7 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use a2uav_common::planning::qtable::QTable;
-use a2uav_common::wire::pki::{Identity, certs};
-use a2uav_tests::{Daemon, TempDir, bin, datasets, free_port, model_env, repo};
+use a2uav_tests::{Daemon, TempDir, bin, datasets, fleet_certs, free_port, model_env, repo};
 use serde_json::Value;
 
 const TASKS: u64 = 24;
@@ -81,12 +80,7 @@ fn edge_plans_pushes_missions_and_the_fleet_streams_the_plan() {
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, fleet_toml(edge_data, mav, &ports)).unwrap();
     // As in config/fleet-mavlink.toml: TLS on every TCP hop.
-    let certs = dir.path("certs");
-    certs::init(&certs, 30).unwrap();
-    certs::issue(&certs, Identity::Edge, 30).unwrap();
-    for id in IDS {
-        certs::issue(&certs, Identity::Uav(id), 30).unwrap();
-    }
+    fleet_certs(&dir.path("certs"), &IDS);
     let mission = dir.path("mission.toml");
     std::fs::write(&mission, mission_toml()).unwrap();
     let q = dir.path("q.json");

@@ -17,7 +17,7 @@ use a2uav_common::CompressionLevel;
 use a2uav_common::wire::pki::{FleetTls, Identity, certs};
 use a2uav_common::wire::tls::{ClientStream, TcpTls};
 use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
-use a2uav_tests::{Daemon, TempDir, bin, start_edge};
+use a2uav_tests::{Daemon, TempDir, bin, fleet_certs, start_edge};
 use serde_json::{Value, json};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
@@ -65,16 +65,26 @@ fn tcp_tls(dir: &Path, who: Identity) -> TcpTls {
     TcpTls::new(&FleetTls::load(dir, who).unwrap()).unwrap()
 }
 
-/// Connects as `who` (certificates in `dir`) and sends `frames`; returns
-/// the stream once the frames are written, or the handshake error.
+/// Connects to the edge as `who` (certificates in `dir`) and sends
+/// `frames`; returns the stream once the frames are written, or the error.
 async fn send_as(
     dir: &Path,
     who: Identity,
     edge: SocketAddr,
     frames: &[Vec<u8>],
 ) -> std::io::Result<ClientStream> {
-    let tcp = TcpStream::connect(edge).await?;
-    let mut s = tcp_tls(dir, who).connect(tcp, Identity::Edge).await?;
+    send_to(dir, who, (edge, Identity::Edge), frames).await
+}
+
+/// [`send_as`] to any listener, `to` = (its address, who it must be).
+async fn send_to(
+    dir: &Path,
+    who: Identity,
+    to: (SocketAddr, Identity),
+    frames: &[Vec<u8>],
+) -> std::io::Result<ClientStream> {
+    let tcp = TcpStream::connect(to.0).await?;
+    let mut s = tcp_tls(dir, who).connect(tcp, to.1).await?;
     for f in frames {
         s.write_all(f).await?;
     }
@@ -87,15 +97,7 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
     a2uav_common::wire::pki::install_crypto_provider();
     let dir = TempDir::new("tls-bad");
     let certs_dir = dir.path("certs");
-    certs::init(&certs_dir, 30).unwrap();
-    for who in [
-        Identity::Edge,
-        Identity::Uav(1),
-        Identity::Uav(2),
-        Identity::Uav(4),
-    ] {
-        certs::issue(&certs_dir, who, 30).unwrap();
-    }
+    fleet_certs(&certs_dir, &[1, 2, 4]);
     // UAV 4 is lost and revoked; its files are in an attacker's hands.
     let stolen = dir.path("stolen");
     std::fs::create_dir_all(&stolen).unwrap();
@@ -196,9 +198,7 @@ fn tls_attacks_are_refused_and_a_good_uav_is_counted() {
         .unwrap();
         s.shutdown().await.unwrap();
         closed_by_edge(s, "truncated frame").await;
-        let tcp = TcpStream::connect(addr).await.unwrap();
-        let mut s = tcp_tls(&certs_dir, Identity::Uav(1))
-            .connect(tcp, Identity::Edge)
+        let mut s = send_as(&certs_dir, Identity::Uav(1), addr, &[])
             .await
             .unwrap();
         // A 100-byte frame whose payload length (the u64 before the
@@ -258,15 +258,7 @@ fn a_tls_relay_forwards_its_child_and_refuses_a_spoofer() {
     a2uav_common::wire::pki::install_crypto_provider();
     let dir = TempDir::new("tls-relay");
     let certs_dir = dir.path("certs");
-    certs::init(&certs_dir, 30).unwrap();
-    for who in [
-        Identity::Edge,
-        Identity::Uav(1),
-        Identity::Uav(2),
-        Identity::Uav(3),
-    ] {
-        certs::issue(&certs_dir, who, 30).unwrap();
-    }
+    fleet_certs(&certs_dir, &[1, 2, 3]);
     let fleet = dir.path("fleet.toml");
     std::fs::write(&fleet, FLEET).unwrap();
     let fleet_arg = fleet.display().to_string();
@@ -296,16 +288,14 @@ fn a_tls_relay_forwards_its_child_and_refuses_a_spoofer() {
         let to_relay = |who: u32, frames: Vec<Vec<u8>>| {
             let certs_dir = certs_dir.clone();
             async move {
-                let tcp = TcpStream::connect(relay_addr).await.unwrap();
-                let mut s = tcp_tls(&certs_dir, Identity::Uav(who))
-                    .connect(tcp, Identity::Uav(1))
-                    .await
-                    .expect("the relay is UAV 1");
-                for f in &frames {
-                    s.write_all(f).await.unwrap();
-                }
-                s.flush().await.unwrap();
-                s
+                send_to(
+                    &certs_dir,
+                    Identity::Uav(who),
+                    (relay_addr, Identity::Uav(1)),
+                    &frames,
+                )
+                .await
+                .expect("the relay is UAV 1")
             }
         };
         // UAV 3's route runs through UAV 1.

@@ -190,7 +190,7 @@ impl Routes {
         }
         match &*self.known.read().unwrap_or_else(PoisonError::into_inner) {
             RouteKnowledge::Members => true,
-            RouteKnowledge::MembersOf(m) => peer == origin || m.contains(&origin),
+            RouteKnowledge::MembersOf(m) => m.contains(&peer) && m.contains(&origin),
             RouteKnowledge::Tree(t) => last_hop_any(std::slice::from_ref(t), self.at, peer, origin),
             RouteKnowledge::Trees(v) => last_hop_any(v, self.at, peer, origin),
         }
@@ -268,6 +268,7 @@ mod tests {
         mix.members_only([6, 7, 8, 9]);
         assert!(mix.allows(9, 7) && !mix.allows(9, 99));
         let m = Routes::members([1, 2, 3]);
-        assert!(m.allows(1, 3) && m.allows(9, 9) && !m.allows(1, 9));
+        assert!(m.allows(1, 3) && m.allows(2, 2));
+        assert!(!m.allows(1, 9) && !m.allows(9, 9), "9 is not a member");
     }
 }

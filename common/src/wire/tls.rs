@@ -27,7 +27,9 @@
 //!   judged the client's certificate, so without it an uplink with a
 //!   revoked or expired certificate would think itself connected and lose
 //!   its first task; it waits for the byte instead, and a refusal is a
-//!   failed connect carrying the server's alert. Nothing is sent after it:
+//!   failed connect carrying the server's alert (or an end of stream, when
+//!   the listener refuses the identity and drops the connection). Nothing
+//!   is sent after it:
 //!   bytes an uplink leaves unread turn its close into a TCP reset, which
 //!   discards its last frames in flight. (No session tickets either; the
 //!   uplink's read of the verdict would consume them, but they buy

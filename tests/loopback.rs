@@ -296,6 +296,19 @@ fn two_hop_fleet(link: Link) {
             assert!(s["sent"].as_u64().unwrap() > 0, "{}: {s}", d.name);
         }
     }
+    // Every daemon with a plain TCP listener says so at start-up.
+    for (name, log) in std::iter::once(("edge".to_string(), edge.log_text())).chain(
+        watchers
+            .iter()
+            .chain(relays.iter())
+            .map(|d| (d.name.clone(), d.log_text())),
+    ) {
+        assert_eq!(
+            log.contains("plain TCP: unauthenticated"),
+            link != Link::Tls,
+            "{name}: {log}"
+        );
+    }
     if link == Link::Tls {
         // Both relays reached the edge over TLS, as who they are.
         let log = edge.log_text();

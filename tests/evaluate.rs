@@ -430,3 +430,93 @@ fn the_chain_calibration_measures_every_hop_count_and_variant() {
             .contains("--chain-hops: expected hop counts in 1..=20")
     );
 }
+
+/// `deploy/imagenet-flat.py` turns an ImageNetV2-style folder (class-index
+/// sub-folders, lower-case `.jpeg`) into the flat `nXXXXXXXX_*.JPEG` layout,
+/// and `analyze` reads the result with every image under its own class; a
+/// folder that is not a class index is refused, naming it, and writes nothing.
+#[test]
+fn an_imagenetv2_layout_is_flattened_and_analyzed() {
+    let dir = TempDir::new("imagenet-flat");
+    let sample = datasets().join("imagenet-sample");
+    let src = dir.path("v2");
+    for (index, file, copies) in [
+        ("0", "n01440764_tench.JPEG", 1),
+        ("554", "n03344393_fireboat.JPEG", 2),
+    ] {
+        std::fs::create_dir_all(src.join(index)).unwrap();
+        for k in 0..copies {
+            std::fs::copy(sample.join(file), src.join(index).join(format!("{k}.jpeg"))).unwrap();
+        }
+    }
+    let flat = |out: &std::path::Path| {
+        Command::new("python3")
+            .arg(repo().join("deploy/imagenet-flat.py"))
+            .args(["v2", src.to_str().unwrap(), out.to_str().unwrap()])
+            .arg("--classes")
+            .arg(datasets().join("imagenet-classes.tsv"))
+            .output()
+            .unwrap()
+    };
+    std::fs::create_dir_all(src.join("extra")).unwrap();
+    let refused = flat(&dir.path("refused"));
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr)
+            .contains("extra: expected a class-index folder 0..999"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    assert!(
+        !dir.path("refused").exists(),
+        "a refused input wrote its output"
+    );
+    std::fs::remove_dir(src.join("extra")).unwrap();
+
+    let out = dir.path("flat");
+    let ok = flat(&out);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "n01440764_v2_0_0.JPEG",
+            "n03344393_v2_554_0.JPEG",
+            "n03344393_v2_554_1.JPEG"
+        ]
+    );
+    let q = dir.path("q.json");
+    let analyzed = run(&[
+        "analyze",
+        "--dataset",
+        out.to_str().unwrap(),
+        "--scenarios",
+        repo().join("config/scenarios.toml").to_str().unwrap(),
+        "--scenario",
+        "maritime",
+        "--scenario",
+        "all",
+        "--levels",
+        "1,100",
+        "--out",
+        q.to_str().unwrap(),
+        "--no-cache",
+    ]);
+    assert!(
+        analyzed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&analyzed.stderr)
+    );
+    let table: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&q).unwrap()).unwrap();
+    let images = |s: &str| table["scenarios"][s]["levels"][0]["images"].as_u64();
+    assert_eq!((images("maritime"), images("all")), (Some(2), Some(3)));
+}

@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 
 use a2uav_common::planning::qtable::QTable;
 use a2uav_common::planning::scenario::ALL;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::analyzer::aggregate;
 
@@ -122,11 +122,36 @@ fn scenario_images(q: &QTable, name: &str, keep: impl Fn(usize) -> bool) -> usiz
 }
 
 /// Pool sizes of every fold, for the record next to a sweep's results.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FoldSizes {
     pub folds: usize,
     /// Scenario → per fold (train images, test images).
     pub scenarios: BTreeMap<String, Vec<(usize, usize)>>,
+}
+
+impl FoldSizes {
+    /// The pool sizes in a few words, for a figure's title: the range of
+    /// scored (test) images per scenario and fold.
+    pub fn caption(&self) -> String {
+        let test = self.scenarios.values().flatten().map(|&(_, te)| te);
+        let (lo, hi) = test.fold((usize::MAX, 0), |(lo, hi), n| (lo.min(n), hi.max(n)));
+        if hi == 0 {
+            return "no scored images".into();
+        }
+        let range = if lo == hi {
+            format!("{lo}")
+        } else {
+            format!("{lo}–{hi}")
+        };
+        if self.folds == 1 {
+            format!("{range} images per scenario, scored on the images it learned (overlap)")
+        } else {
+            format!(
+                "{range} scored images per scenario and fold ({} folds)",
+                self.folds
+            )
+        }
+    }
 }
 
 /// Splits every fold of `q` and records their sizes.
@@ -322,6 +347,36 @@ mod tests {
         assert!(s.overlap);
         assert_eq!(s.train, q);
         assert_eq!(s.test.len(), q.images.len());
+    }
+
+    #[test]
+    fn the_caption_gives_the_range_of_scored_images() {
+        let sizes = |folds, v: &[(&str, Vec<(usize, usize)>)]| FoldSizes {
+            folds,
+            scenarios: v.iter().map(|(s, n)| (s.to_string(), n.clone())).collect(),
+        };
+        let two = sizes(
+            2,
+            &[
+                ("a", vec![(20, 25), (25, 20)]),
+                ("b", vec![(30, 31), (31, 30)]),
+            ],
+        );
+        assert_eq!(
+            two.caption(),
+            "20–31 scored images per scenario and fold (2 folds)"
+        );
+        let even = sizes(2, &[("a", vec![(5, 5), (5, 5)])]);
+        assert_eq!(
+            even.caption(),
+            "5 scored images per scenario and fold (2 folds)"
+        );
+        let one = sizes(1, &[("a", vec![(5, 5)])]);
+        assert_eq!(
+            one.caption(),
+            "5 images per scenario, scored on the images it learned (overlap)"
+        );
+        assert_eq!(sizes(2, &[]).caption(), "no scored images");
     }
 
     #[test]

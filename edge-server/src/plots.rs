@@ -101,11 +101,16 @@ fn write_both(
 /// Fig. 3a (accuracy vs level per scenario) and bytes vs level, into `dir`.
 pub fn scenario_plots(table: &QTable, dir: &Path) -> PlotResult {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    // Each curve says how many images it rests on.
+    let label = |name: &String, p: &a2uav_common::planning::qtable::ScenarioProfile| {
+        let n = p.levels.first().map_or(0, |e| e.images);
+        format!("{name} ({n} images)")
+    };
     let acc: Vec<Series> = table
         .scenarios
         .iter()
         .map(|(name, p)| Series {
-            label: name.clone(),
+            label: label(name, p),
             points: p
                 .levels
                 .iter()
@@ -117,7 +122,7 @@ pub fn scenario_plots(table: &QTable, dir: &Path) -> PlotResult {
         .scenarios
         .iter()
         .map(|(name, p)| Series {
-            label: name.clone(),
+            label: label(name, p),
             points: p
                 .levels
                 .iter()

@@ -163,14 +163,16 @@ pub fn instances(sweep: &str, all: &[String], o: &SweepOptions) -> Result<Vec<In
         scenarios,
         psi,
     };
-    let urban = vec!["urban".to_string()];
     Ok(match sweep {
         "a" => all
             .iter()
             .enumerate()
             .map(|(i, s)| inst(i as f64, s.clone(), 20, 4, vec![s.clone()], o.net.psi))
             .collect(),
-        "b" => vec![inst(0.0, "urban".into(), 20, 4, urban, o.net.psi)],
+        "b" => {
+            let urban = deadline_scenario(all)?;
+            vec![inst(0.0, urban.clone(), 20, 4, vec![urban], o.net.psi)]
+        }
         "c" => [6, 12, 18, 24, 30]
             .iter()
             .map(|&u| inst(u as f64, format!("{u} UAVs"), u, 6, all.to_vec(), o.net.psi))
@@ -214,6 +216,21 @@ pub fn instances(sweep: &str, all: &[String], o: &SweepOptions) -> Result<Vec<In
         }
         _ => return Err(format!("unknown sweep {sweep:?} (a, b, c, d, e, f, point)")),
     })
+}
+
+/// Sweep b's scenario: the paper's Urban, or its widened pool
+/// (`config/scenarios-widened.toml`) in a Q table made from that file.
+fn deadline_scenario(all: &[String]) -> Result<String, String> {
+    ["urban", "urban-wide"]
+        .iter()
+        .find(|u| all.iter().any(|s| s == *u))
+        .map(|u| (*u).to_string())
+        .ok_or_else(|| {
+            format!(
+                "sweep b runs the Urban scenario: the Q table holds neither \"urban\" nor \"urban-wide\" (it holds {})",
+                all.join(", ")
+            )
+        })
 }
 
 /// Bumped whenever the meaning of a cached [`RunResult`] changes in a way
@@ -665,6 +682,26 @@ mod tests {
                 assert!(far, "seed 1 of the paper geometry has a far target");
             }
         }
+    }
+
+    #[test]
+    fn sweep_b_takes_urban_or_its_widened_pool_and_says_when_neither_is_there() {
+        let o = opts();
+        let paper: Vec<String> = ["maritime", "urban"].map(String::from).to_vec();
+        assert_eq!(instances("b", &paper, &o).unwrap()[0].scenarios, ["urban"]);
+        let wide: Vec<String> = ["maritime-wide", "urban-wide"].map(String::from).to_vec();
+        let b = &instances("b", &wide, &o).unwrap()[0];
+        assert_eq!(
+            (b.label.as_str(), b.scenarios.as_slice()),
+            ("urban-wide", &["urban-wide".to_string()][..])
+        );
+        let err = instances("b", &["pets".to_string()], &o).unwrap_err();
+        assert_eq!(
+            err,
+            "sweep b runs the Urban scenario: the Q table holds neither \"urban\" nor \"urban-wide\" (it holds pets)"
+        );
+        // The other sweeps do not need Urban.
+        assert!(instances("d", &["pets".to_string()], &o).is_ok());
     }
 
     #[test]

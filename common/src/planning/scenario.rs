@@ -107,6 +107,42 @@ mod tests {
         assert!(s.classes("space").unwrap_err().contains("maritime"));
     }
 
+    /// The widened pools (config/scenarios-widened.toml) keep every class of
+    /// their paper scenario and, in the shared 800-image sample, hold enough
+    /// images that each of two cross-fitting folds has 20 to learn from and
+    /// 20 to score on (docs/evaluation.md, "Widened scenarios").
+    #[test]
+    fn widened_scenarios_contain_the_papers_and_hold_40_images_of_the_sample() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let paper: Scenarios = load_toml(&root.join("config/scenarios.toml")).unwrap();
+        let wide: Scenarios = load_toml(&root.join("config/scenarios-widened.toml")).unwrap();
+        assert_eq!(wide.scenarios.len(), paper.scenarios.len());
+        let dataset = std::env::var_os("A2UAV_DATASETS")
+            .map_or_else(|| root.join("../shared/datasets"), std::path::PathBuf::from)
+            .join("imagenet-sample");
+        let files: Vec<String> = std::fs::read_dir(&dataset)
+            .unwrap_or_else(|e| panic!("{}: {e}", dataset.display()))
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        for p in &paper.scenarios {
+            let name = format!("{}-wide", p.name);
+            let w = wide.classes(&name).unwrap().unwrap();
+            let set: BTreeSet<&String> = w.iter().collect();
+            assert_eq!(set.len(), w.len(), "{name}: a class listed twice");
+            for c in &p.classes {
+                assert!(set.contains(c), "{name} lacks the paper's {c}");
+            }
+            let images = files
+                .iter()
+                .filter(|f| {
+                    crate::planning::labels::wnid_of_file_name(f)
+                        .is_some_and(|id| set.contains(&id.to_string()))
+                })
+                .count();
+            assert!(images >= 40, "{name}: {images} images in the sample");
+        }
+    }
+
     #[test]
     fn bad_wnid_is_named() {
         let err = crate::config::parse_toml::<Scenarios>(

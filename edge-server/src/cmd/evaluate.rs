@@ -348,8 +348,17 @@ fn publish(
         "f" => ("Planner compute time", "UAVs = targets"),
         _ => ("Accomplished tasks (Δ = 0.1 s)", "instance"),
     };
+    // Every figure that scores tasks states the pools it scored them on.
+    let folds = out.join(format!("{sweep}-folds.json"));
+    let x = match std::fs::read_to_string(&folds)
+        .ok()
+        .and_then(|t| serde_json::from_str::<a2uav_edge::holdout::FoldSizes>(&t).ok())
+    {
+        Some(f) if sweep != "f" => format!("{x}   ({})", f.caption()),
+        _ => x.to_string(),
+    };
     if !rows.is_empty() {
-        for p in a2uav_edge::plots::sweep_plot(&rows, title, x, &out.join(sweep))
+        for p in a2uav_edge::plots::sweep_plot(&rows, title, &x, &out.join(sweep))
             .map_err(anyhow::Error::msg)?
         {
             println!("wrote {}", p.display());

@@ -8,7 +8,7 @@
 #     onnxruntime/libonnxruntime.so.1.32.0   (from the PyPI onnxruntime wheel)
 #     models/efficientnet-lite0.onnx          (converted by convert_efficientnet_lite.py)
 #     models/imagenet-classes.tsv             (label map)
-#     venv/                                   (numpy + onnx for the converter; pymavlink
+#     venv/                                   (numpy + onnx for the converter; prometheus-client for the metrics tests; pymavlink
 #                                              for the MAVLink interop tests)
 #     ns3/a2uav-scenario                      (deploy/ns3/a2uav-scenario.cc on the PyPI ns3 wheel)
 #     env                                     (source it: exports ORT_DYLIB_PATH, A2UAV_HOME)
@@ -56,6 +56,12 @@ fi
 "$home/venv/bin/python" -c "import pymavlink" 2>/dev/null || {
   log "installing pymavlink into the venv"
   "$home/venv/bin/pip" install -q --disable-pip-version-check "pymavlink>=2.4.40,<2.5"
+}
+
+# Prometheus's own OpenMetrics parser, which the tests read /metrics with.
+"$home/venv/bin/python" -c "import prometheus_client" 2>/dev/null || {
+  log "installing prometheus-client into the venv"
+  "$home/venv/bin/pip" install -q --disable-pip-version-check "prometheus-client>=0.20,<1"
 }
 
 # ONNX Runtime: the shared library inside the official PyPI wheel.

@@ -351,3 +351,57 @@ pub fn python() -> PathBuf {
     );
     py
 }
+
+/// One sample of a `/metrics` page, as Prometheus's own parser read it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    pub name: String,
+    pub labels: std::collections::BTreeMap<String, String>,
+    pub value: f64,
+}
+
+/// Scrapes `http://addr/metrics` and parses it with the `prometheus_client`
+/// OpenMetrics parser (`tests/metrics/scrape.py`); panics with the parser's
+/// message if the page is not valid OpenMetrics text.
+pub fn scrape(addr: &str) -> Vec<Sample> {
+    let out = std::process::Command::new(python())
+        .arg(repo().join("tests/metrics/scrape.py"))
+        .arg(format!("http://{addr}/metrics"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "scrape of {addr} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            Sample {
+                name: v["name"].as_str().unwrap().to_owned(),
+                labels: v["labels"]
+                    .as_object()
+                    .unwrap()
+                    .iter()
+                    .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_owned()))
+                    .collect(),
+                value: v["value"].as_f64().unwrap(),
+            }
+        })
+        .collect()
+}
+
+/// The value of the sample `name` whose labels include every pair of
+/// `labels`; `None` when there is none.
+pub fn sample(samples: &[Sample], name: &str, labels: &[(&str, &str)]) -> Option<f64> {
+    samples
+        .iter()
+        .find(|s| {
+            s.name == name
+                && labels
+                    .iter()
+                    .all(|(k, v)| s.labels.get(*k).map(String::as_str) == Some(*v))
+        })
+        .map(|s| s.value)
+}

@@ -20,7 +20,7 @@ use a2uav_common::config::load_toml;
 use a2uav_common::planning::labels::wnid_of_file_name;
 use a2uav_common::planning::scenario::Scenarios;
 use a2uav_edge::classifier::Classifier;
-use a2uav_tests::{Daemon, TempDir, bin, datasets, repo, start_edge};
+use a2uav_tests::{Daemon, TempDir, bin, datasets, free_port, repo, sample, scrape, start_edge};
 use serde_json::Value;
 
 const TASKS: u64 = 40;
@@ -177,8 +177,29 @@ fn two_hop_fleet(link: Link) {
     std::fs::write(&fleet, fleet_toml(link)).unwrap();
     let fleet_arg = fleet.display().to_string();
 
-    let (mut edge, edge_addr) = start_edge(&dir, &["--fleet", &fleet_arg, "--max-batch", "8"]);
+    // The TLS run also serves Prometheus metrics (edge and watcher 3).
+    let metrics = link == Link::Tls;
+    let edge_http = format!("127.0.0.1:{}", free_port());
+    let mut edge_args = vec!["--fleet", &fleet_arg, "--max-batch", "8"];
+    if metrics {
+        edge_args.extend(["--http", &edge_http]);
+    }
+    let (mut edge, edge_addr) = start_edge(&dir, &edge_args);
     let listening = edge.wait_event("listening", Duration::from_secs(1));
+    if metrics {
+        let at = edge.wait_event("metrics_listening", Duration::from_secs(1));
+        assert_eq!(at["addr"], edge_http.as_str());
+        // Before any traffic: the fleet's counters exist and are zero.
+        let before = scrape(&edge_http);
+        assert_eq!(
+            sample(&before, "a2uav_tasks_delivered_total", &[]),
+            Some(0.0)
+        );
+        assert_eq!(
+            sample(&before, "a2uav_task_arrival_latency_seconds_count", &[]),
+            Some(0.0)
+        );
+    }
     assert_eq!(listening["quic"], link != Link::Tcp, "{listening}");
     assert_eq!(listening["tls"], link == Link::Tls, "{listening}");
 
@@ -208,8 +229,12 @@ fn two_hop_fleet(link: Link) {
         relays.push(d);
     }
     let mut watchers = Vec::new();
+    let watcher_http = format!("127.0.0.1:{}", free_port());
     for w in &WATCHERS {
         let mut args = common(w.id, &relay_addr[&w.relay]);
+        if metrics && w.id == WATCHERS[0].id {
+            args.extend(["--http".to_string(), watcher_http.clone()]);
+        }
         args.extend(
             [
                 "--dataset",
@@ -236,6 +261,33 @@ fn two_hop_fleet(link: Link) {
         let done = d.wait_event("generation_done", Duration::from_secs(120));
         assert_eq!(done["generated"], TASKS);
     }
+    let mut watcher_sent_seen = 0.0;
+    if metrics {
+        let w = &WATCHERS[0];
+        let page = scrape(&watcher_http);
+        let uav = w.id.to_string();
+        let uav = [("uav", uav.as_str())];
+        assert_eq!(
+            sample(&page, "a2uav_agent_tasks_generated_total", &uav),
+            Some(TASKS as f64)
+        );
+        let target = w.target.to_string();
+        assert_eq!(
+            sample(
+                &page,
+                "a2uav_agent_level",
+                &[uav[0], ("target", target.as_str())]
+            ),
+            Some(f64::from(w.level))
+        );
+        watcher_sent_seen = sample(&page, "a2uav_agent_tasks_sent_total", &uav).unwrap();
+        // Traffic moved the edge's counters.
+        let mid = scrape(&edge_http);
+        assert!(
+            sample(&mid, "a2uav_tasks_delivered_total", &[]).unwrap() > 0.0,
+            "{mid:?}"
+        );
+    }
 
     // Stop leaves first so every hop can drain what its children sent.
     let mut stats = Vec::new();
@@ -251,6 +303,31 @@ fn two_hop_fleet(link: Link) {
         assert_eq!(ev.len(), 1, "{}: one stats event", d.name);
         stats.push(ev[0]["stats"].clone());
     }
+    // Once every task the agents did not drop has been classified, the
+    // page holds the final tally (polled: the last inferences may still run).
+    let mut last_page = Vec::new();
+    if metrics {
+        let sent_to_edge: u64 = stats
+            .iter()
+            .map(|s| s["generated"].as_u64().unwrap())
+            .sum::<u64>()
+            - stats.iter().map(dropped_total).sum::<u64>();
+        let deadline = std::time::Instant::now() + Duration::from_secs(60);
+        loop {
+            last_page = scrape(&edge_http);
+            let delivered = sample(&last_page, "a2uav_tasks_delivered_total", &[]).unwrap();
+            if delivered as u64 == sent_to_edge {
+                break;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the edge's page says {delivered} delivered, the agents sent {sent_to_edge}"
+            );
+            std::thread::sleep(Duration::from_millis(100)); // poll interval
+        }
+        let w = &stats[0];
+        assert!(w["sent"].as_f64().unwrap() >= watcher_sent_seen, "{w}");
+    }
     let status = edge.terminate(Duration::from_secs(60));
     assert!(
         status.success(),
@@ -261,6 +338,52 @@ fn two_hop_fleet(link: Link) {
         .events_named("report")
         .pop()
         .expect("edge report event");
+    if metrics {
+        // The counters agree exactly with the report written at shutdown.
+        let page = &last_page;
+        for (what, key) in [
+            ("delivered", "delivered"),
+            ("accomplished", "accomplished"),
+            ("expired", "expired"),
+            ("misclassified", "misclassified"),
+            ("undecodable", "undecodable"),
+        ] {
+            let total = sample(page, &format!("a2uav_tasks_{what}_total"), &[]);
+            assert_eq!(total, report["overall"][key].as_f64(), "{what}");
+            for (t, c) in report["per_target"].as_object().unwrap() {
+                let v = sample(
+                    page,
+                    &format!("a2uav_target_tasks_{what}_total"),
+                    &[("target", t)],
+                );
+                assert_eq!(v, c[key].as_f64(), "{what} of target {t}");
+            }
+            for (u, c) in report["per_uav"].as_object().unwrap() {
+                let v = sample(
+                    page,
+                    &format!("a2uav_uav_tasks_{what}_total"),
+                    &[("uav", u)],
+                );
+                assert_eq!(v, c[key].as_f64(), "{what} of UAV {u}");
+            }
+        }
+        assert_eq!(
+            sample(page, "a2uav_task_arrival_latency_seconds_count", &[]),
+            report["arrival_latency"]["count"].as_f64()
+        );
+        assert_eq!(
+            sample(
+                page,
+                "a2uav_task_arrival_latency_seconds_bucket",
+                &[("le", "+Inf")]
+            ),
+            report["overall"]["delivered"].as_f64()
+        );
+        assert_eq!(
+            sample(page, "a2uav_bad_connections_total", &[]),
+            report["bad_connections"].as_f64()
+        );
+    }
     let on_disk: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("report.json")).unwrap()).unwrap();
     assert_eq!(

@@ -43,6 +43,8 @@ pub mod config;
 pub mod daemon;
 pub mod events;
 pub mod fleet;
+#[cfg(feature = "tokio")]
+pub mod http;
 
 /// The planning vocabulary and problem (see the crate doc).
 pub mod planning {

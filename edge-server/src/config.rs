@@ -58,6 +58,10 @@ pub struct ServeSettings {
     /// How long open connections may drain after SIGTERM, in ms (default 2000).
     #[arg(long)]
     pub drain_timeout_ms: Option<u64>,
+    /// Serve Prometheus metrics at http://ADDR/metrics (e.g. 127.0.0.1:9100;
+    /// off unless set). TOML: `http_addr`.
+    #[arg(long = "http", value_name = "ADDR")]
+    pub http_addr: Option<String>,
 }
 
 fn parse_mode(s: &str) -> Result<DeadlineMode, String> {
@@ -88,6 +92,7 @@ impl Validate for ServeSettings {
                 "expected at least 1024 bytes",
             ));
         }
+        a2uav_common::http::validate_addr(self.http_addr.as_deref())?;
         Ok(())
     }
 }
@@ -122,6 +127,7 @@ impl ServeSettings {
             report: self.report.or(f.report),
             record: self.record.or(f.record),
             drain_timeout_ms: self.drain_timeout_ms.or(f.drain_timeout_ms),
+            http_addr: self.http_addr.or(f.http_addr),
         }
     }
 }
@@ -150,6 +156,8 @@ pub struct ServeConfig {
     /// The fleet file's tree (UAV → next hop), the routes QUIC peers are
     /// checked against until a plan says otherwise; `None` without a fleet.
     pub fleet_tree: Option<Vec<(u32, a2uav_common::planning::vocabulary::NextHop)>>,
+    /// The `/metrics` listener's address (`--http`); `None`: off.
+    pub http: Option<String>,
 }
 
 /// The state the edge's parts share while it runs, handed to
@@ -222,6 +230,7 @@ impl ServeConfig {
             tls,
             tcp_tls,
             fleet_tree,
+            http: s.http_addr,
         })
     }
 

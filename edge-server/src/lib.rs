@@ -29,6 +29,7 @@ pub mod evaluate;
 pub mod failure_sweep;
 pub mod fleet_controller;
 pub mod holdout;
+pub mod metrics;
 pub mod mission_edit;
 pub mod model;
 pub mod operator;

@@ -107,6 +107,36 @@ fn summarize(h: &Histogram<u64>) -> Latency {
     }
 }
 
+/// Upper bounds (seconds) of the latency histograms' buckets on
+/// `/metrics`, around the paper's deadlines (Δ = 0.06–0.5 s).
+pub const LATENCY_BUCKETS_S: [f64; 14] = [
+    0.01, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.5, 0.75, 1.0, 2.5, 5.0, 10.0,
+];
+
+/// An exact fixed-bucket latency histogram for Prometheus (the HDR
+/// histograms above keep the percentiles of the report).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Buckets {
+    /// Per bucket of [`LATENCY_BUCKETS_S`], then the overflow (+Inf)
+    /// bucket; not cumulative.
+    pub counts: [u64; LATENCY_BUCKETS_S.len() + 1],
+    pub sum_us: u128,
+    pub count: u64,
+}
+
+impl Buckets {
+    fn observe(&mut self, us: u64) {
+        let s = us as f64 / 1e6;
+        let i = LATENCY_BUCKETS_S
+            .iter()
+            .position(|&b| s <= b)
+            .unwrap_or(LATENCY_BUCKETS_S.len());
+        self.counts[i] += 1;
+        self.sum_us += u128::from(us);
+        self.count += 1;
+    }
+}
+
 /// The running tally.
 #[derive(Debug)]
 pub struct Accounting {
@@ -118,6 +148,8 @@ pub struct Accounting {
     per_class: BTreeMap<u16, ClassCounts>,
     arrival: Histogram<u64>,
     completion: Histogram<u64>,
+    arrival_buckets: Buckets,
+    completion_buckets: Buckets,
     bad_connections: u64,
     refusals: BTreeMap<Refusal, u64>,
     sequences: BTreeMap<u32, Sequence>,
@@ -177,6 +209,8 @@ impl Accounting {
             per_class: BTreeMap::new(),
             arrival: hist(),
             completion: hist(),
+            arrival_buckets: Buckets::default(),
+            completion_buckets: Buckets::default(),
             bad_connections: 0,
             refusals: BTreeMap::new(),
             sequences: BTreeMap::new(),
@@ -205,10 +239,17 @@ impl Accounting {
             c.labelled += 1;
             c.correct += u64::from(pred == gt);
         }
-        self.arrival
-            .saturating_record(o.arrival_us.saturating_sub(o.created_us).max(1));
-        self.completion
-            .saturating_record(o.completion_us.saturating_sub(o.created_us).max(1));
+        let arrival = o.arrival_us.saturating_sub(o.created_us);
+        let completion = o.completion_us.saturating_sub(o.created_us);
+        self.arrival.saturating_record(arrival.max(1));
+        self.completion.saturating_record(completion.max(1));
+        self.arrival_buckets.observe(arrival);
+        self.completion_buckets.observe(completion);
+    }
+
+    /// Creation → arrival and creation → end of inference, in fixed buckets.
+    pub fn latency_buckets(&self) -> (&Buckets, &Buckets) {
+        (&self.arrival_buckets, &self.completion_buckets)
     }
 
     pub fn bad_connection(&mut self) {

@@ -214,6 +214,10 @@ pub async fn run(
         let acc = accounting.clone();
         Arc::new(move |why| acc.refused(why))
     };
+    let http = match &cfg.http {
+        Some(addr) => Some(metrics_listener(addr, &accounting, &job_tx, &cfg).await?),
+        None => None,
+    };
     accounting.write(record::MissionRecord::serving);
     emit(
         "listening",
@@ -302,7 +306,58 @@ pub async fn run(
     .ok();
     let report = accounting.report();
     write_report(cfg.report.as_ref(), &report);
+    // Up to here a scrape still saw the tally grow; now it is final.
+    if let Some((server, stop)) = http {
+        let _ = stop.send(());
+        let _ = server.await;
+    }
     Ok(report)
+}
+
+type MetricsServer = (
+    tokio::task::JoinHandle<std::io::Result<()>>,
+    tokio::sync::oneshot::Sender<()>,
+);
+
+/// `/metrics` on `addr`, rendered from the tally and the job queue.
+async fn metrics_listener(
+    addr: &str,
+    accounting: &SharedAccounting,
+    jobs: &mpsc::Sender<Job>,
+    cfg: &ServeConfig,
+) -> Result<MetricsServer, ServeError> {
+    let listener = a2uav_common::http::bind(addr)
+        .await
+        .map_err(|e| ServeError::Bind {
+            addr: addr.to_string(),
+            source: std::io::Error::other(e),
+        })?;
+    let at = listener
+        .local_addr()
+        .map_or_else(|_| addr.to_string(), |a| a.to_string());
+    // A weak sender: the page must not keep the queue open at shutdown.
+    let (acc, queue, workers) = (accounting.clone(), jobs.downgrade(), cfg.workers as u64);
+    let capacity = jobs.max_capacity() as u64;
+    let render: a2uav_common::http::Render = Arc::new(move || {
+        let depth = queue
+            .upgrade()
+            .map_or(0, |tx| (tx.max_capacity() - tx.capacity()) as u64);
+        crate::metrics::render(
+            &acc.acc(),
+            crate::metrics::Live {
+                queue_depth: depth,
+                queue_capacity: capacity,
+                workers,
+            },
+        )
+    });
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(a2uav_common::http::serve(listener, render, async {
+        stop_rx.await.ok();
+    }));
+    emit("metrics_listening", json!({ "addr": at }));
+    info!(addr = %at, "Prometheus metrics at http://{at}/metrics");
+    Ok((server, stop_tx))
 }
 
 fn write_report(path: Option<&PathBuf>, report: &Report) {

@@ -96,6 +96,10 @@ pub struct AgentSettings {
     /// Uplink transport, overriding the fleet entry's `transport` (`tcp` or `quic`).
     #[arg(long, value_parser = parse_transport)]
     pub transport: Option<Transport>,
+    /// Serve Prometheus metrics at http://ADDR/metrics (e.g. 127.0.0.1:9101;
+    /// off unless set). TOML: `http_addr`.
+    #[arg(long = "http", value_name = "ADDR")]
+    pub http_addr: Option<String>,
 }
 
 fn parse_transport(s: &str) -> Result<Transport, String> {
@@ -108,6 +112,7 @@ fn parse_transport(s: &str) -> Result<Transport, String> {
 
 impl Validate for AgentSettings {
     fn validate(&self) -> Result<(), FieldError> {
+        a2uav_common::http::validate_addr(self.http_addr.as_deref())?;
         if let Some(fps) = self.fps {
             if !(fps > 0.0 && fps <= 240.0) {
                 return Err(FieldError::new(
@@ -208,6 +213,7 @@ impl AgentSettings {
             mission: self.mission.or(file.mission),
             clock_skew_ms: self.clock_skew_ms.or(file.clock_skew_ms),
             transport: self.transport.or(file.transport),
+            http_addr: self.http_addr.or(file.http_addr),
         }
     }
 }
@@ -258,6 +264,8 @@ pub struct AgentConfig {
     /// TLS on the TCP hops (`[tcp] tls = true`): the relay listener and the
     /// TCP uplink; `None`: plain TCP.
     pub tcp_tls: Option<TcpTls>,
+    /// The `/metrics` listener's address (`--http`); `None`: off.
+    pub http: Option<String>,
 }
 
 /// A configuration that cannot run.
@@ -378,6 +386,7 @@ impl AgentConfig {
             transport,
             tls,
             tcp_tls,
+            http: s.http_addr.clone(),
             entry,
             fleet,
         })

@@ -14,6 +14,7 @@ pub mod control;
 pub mod encoder;
 pub mod flight;
 pub mod generator;
+pub mod metrics;
 pub mod relay;
 pub mod run;
 pub mod source;

@@ -233,6 +233,10 @@ pub async fn run(
         };
         warn!(listen = %local, "TCP relay listener{uplink} plain TCP: unauthenticated (set `[tcp] tls = true` in the fleet file)");
     }
+    let http = match &cfg.http {
+        Some(addr) => Some(metrics_listener(addr, &cfg, &stats, &tx, watch_rx.clone()).await?),
+        None => None,
+    };
     let relay = tokio::spawn(relay::accept(
         listener,
         tx.clone(),
@@ -340,5 +344,62 @@ pub async fn run(
         dropped = final_stats.dropped_total(),
         "agent stopped"
     );
+    if let Some((server, stop)) = http {
+        let _ = stop.send(());
+        let _ = server.await;
+    }
     Ok(final_stats)
+}
+
+type MetricsServer = (
+    tokio::task::JoinHandle<std::io::Result<()>>,
+    tokio::sync::oneshot::Sender<()>,
+);
+
+/// `/metrics` on `addr`, rendered from the counters, the uplink queue and
+/// the current assignment.
+async fn metrics_listener(
+    addr: &str,
+    cfg: &AgentConfig,
+    stats: &StatsHandle,
+    queue: &mpsc::Sender<crate::uplink::QueuedTask>,
+    watching: watch::Receiver<Option<Watching>>,
+) -> Result<MetricsServer, RunError> {
+    let listener = a2uav_common::http::bind(addr)
+        .await
+        .map_err(|e| RunError::Bind {
+            addr: addr.to_string(),
+            source: std::io::Error::other(e),
+        })?;
+    let at = listener
+        .local_addr()
+        .map_or_else(|_| addr.to_string(), |a| a.to_string());
+    // A weak sender: the page must not keep the uplink queue open.
+    let (stats, queue, uav) = (stats.clone(), queue.downgrade(), cfg.entry.id);
+    let capacity = cfg.queue as u64;
+    let render: a2uav_common::http::Render = Arc::new(move || {
+        let depth = queue
+            .upgrade()
+            .map_or(0, |tx| (tx.max_capacity() - tx.capacity()) as u64);
+        let watching = watching
+            .borrow()
+            .as_ref()
+            .map(|w| (w.target_id, w.level.get()));
+        crate::metrics::render(
+            &stats.snapshot(),
+            uav,
+            crate::metrics::Live {
+                queue_depth: depth,
+                queue_capacity: capacity,
+                watching,
+            },
+        )
+    });
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(a2uav_common::http::serve(listener, render, async {
+        stop_rx.await.ok();
+    }));
+    emit("metrics_listening", json!({ "uav": uav, "addr": at }));
+    info!(uav, addr = %at, "Prometheus metrics at http://{at}/metrics");
+    Ok((server, stop_tx))
 }

@@ -1,0 +1,266 @@
+//! The edge's `/metrics` page (OpenMetrics text, `prometheus-client`).
+//!
+//! Rendered at each scrape from the same [`Accounting`] the report comes
+//! from, under the same lock, so a scrape and a report taken at the same
+//! moment agree to the task: the counters are not a second tally. Names
+//! follow the Prometheus conventions (`a2uav_` prefix, `_total` on
+//! counters, seconds as the base unit). Per target and per origin UAV are
+//! separate families (`a2uav_target_tasks_*`, `a2uav_uav_tasks_*`) because
+//! the report keeps the two slices, not their product; summing either one
+//! gives the fleet's total (`a2uav_tasks_*`).
+
+use a2uav_common::wire::admission::Refusal;
+use prometheus_client::collector::Collector;
+use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric, NoLabelSet};
+use prometheus_client::metrics::MetricType;
+use prometheus_client::metrics::counter::ConstCounter;
+use prometheus_client::metrics::gauge::ConstGauge;
+use prometheus_client::registry::{Registry, Unit};
+
+use crate::report::{Accounting, Buckets, Counts, LATENCY_BUCKETS_S, Report};
+
+/// What the serve loop knows beyond the tally.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Live {
+    /// Tasks received and waiting for an inference worker.
+    pub queue_depth: u64,
+    /// The queue's bound (`serve --queue`).
+    pub queue_capacity: u64,
+    pub workers: u64,
+}
+
+#[derive(Debug)]
+struct Snapshot {
+    report: Report,
+    arrival: Buckets,
+    completion: Buckets,
+    live: Live,
+}
+
+/// The exposition text for the tally `acc` and the serve loop's state.
+pub fn render(acc: &Accounting, live: Live) -> String {
+    let (arrival, completion) = acc.latency_buckets();
+    let snap = Snapshot {
+        report: acc.report(),
+        arrival: arrival.clone(),
+        completion: completion.clone(),
+        live,
+    };
+    let mut registry = Registry::default();
+    registry.register_collector(Box::new(snap));
+    let mut out = String::new();
+    // Writing into a String cannot fail.
+    let _ = prometheus_client::encoding::text::encode(&mut out, &registry);
+    out
+}
+
+/// One counter of [`Counts`]: its name's end, help text and value.
+type CountField = (&'static str, &'static str, fn(&Counts) -> u64);
+
+/// The counters of [`Counts`] exposed.
+const COUNTS: [CountField; 5] = [
+    ("delivered", "Tasks that reached the edge", |c| c.delivered),
+    (
+        "accomplished",
+        "Tasks on time and classified correctly",
+        |c| c.accomplished,
+    ),
+    ("expired", "Tasks past their deadline", |c| c.expired),
+    (
+        "misclassified",
+        "Tasks on time but classified wrongly",
+        |c| c.misclassified,
+    ),
+    (
+        "undecodable",
+        "Tasks whose payload was not a decodable image",
+        |c| c.undecodable,
+    ),
+];
+
+type Result = std::result::Result<(), std::fmt::Error>;
+
+fn counter(enc: &mut DescriptorEncoder<'_>, name: &str, help: &str, v: u64) -> Result {
+    ConstCounter::new(v).encode(enc.encode_descriptor(name, help, None, MetricType::Counter)?)
+}
+
+fn gauge(enc: &mut DescriptorEncoder<'_>, name: &str, help: &str, v: u64) -> Result {
+    ConstGauge::new(i64::try_from(v).unwrap_or(i64::MAX)).encode(enc.encode_descriptor(
+        name,
+        help,
+        None,
+        MetricType::Gauge,
+    )?)
+}
+
+fn histogram(enc: &mut DescriptorEncoder<'_>, name: &str, help: &str, b: &Buckets) -> Result {
+    let bounds = LATENCY_BUCKETS_S.iter().copied().chain([f64::MAX]);
+    let buckets: Vec<(f64, u64)> = bounds.zip(b.counts.iter().copied()).collect();
+    enc.encode_descriptor(name, help, Some(&Unit::Seconds), MetricType::Histogram)?
+        .encode_histogram::<NoLabelSet>(b.sum_us as f64 / 1e6, b.count, &buckets, None)
+}
+
+impl Collector for Snapshot {
+    fn encode(&self, mut enc: DescriptorEncoder<'_>) -> Result {
+        let r = &self.report;
+        for (what, help, get) in COUNTS {
+            counter(
+                &mut enc,
+                &format!("a2uav_tasks_{what}"),
+                &format!("{help} (the whole fleet)"),
+                get(&r.overall),
+            )?;
+            let name = format!("a2uav_target_tasks_{what}");
+            let mut fam = enc.encode_descriptor(
+                &name,
+                &format!("{help}, per target"),
+                None,
+                MetricType::Counter,
+            )?;
+            for (t, c) in &r.per_target {
+                let labels = [("target", t.to_string())];
+                ConstCounter::new(get(c)).encode(fam.encode_family(&labels)?)?;
+            }
+            let name = format!("a2uav_uav_tasks_{what}");
+            let mut fam = enc.encode_descriptor(
+                &name,
+                &format!("{help}, per origin UAV"),
+                None,
+                MetricType::Counter,
+            )?;
+            for (u, c) in &r.per_uav {
+                let labels = [("uav", u.to_string())];
+                ConstCounter::new(get(c)).encode(fam.encode_family(&labels)?)?;
+            }
+        }
+        let mut fam = enc.encode_descriptor(
+            "a2uav_uav_tasks_missing",
+            "Task ids below an origin's highest received that never arrived (dropped on the way or lost in a UAV)",
+            None,
+            MetricType::Counter,
+        )?;
+        for (u, s) in &r.sequences {
+            let labels = [("uav", u.to_string())];
+            ConstCounter::new(s.missing).encode(fam.encode_family(&labels)?)?;
+        }
+        histogram(
+            &mut enc,
+            "a2uav_task_arrival_latency",
+            "Task creation to arrival at the edge",
+            &self.arrival,
+        )?;
+        histogram(
+            &mut enc,
+            "a2uav_task_completion_latency",
+            "Task creation to the end of its inference",
+            &self.completion,
+        )?;
+        counter(
+            &mut enc,
+            "a2uav_bad_connections",
+            "Connections closed for a malformed frame, plus refused TLS and QUIC handshakes and streams",
+            r.bad_connections,
+        )?;
+        let mut fam = enc.encode_descriptor(
+            "a2uav_refusals",
+            "TLS and QUIC connections and streams refused, by reason",
+            None,
+            MetricType::Counter,
+        )?;
+        for (why, n) in &r.refusals {
+            let labels = [("reason", Refusal::as_str(*why))];
+            ConstCounter::new(*n).encode(fam.encode_family(&labels)?)?;
+        }
+        gauge(
+            &mut enc,
+            "a2uav_edge_queue_depth",
+            "Tasks received and waiting for an inference worker",
+            self.live.queue_depth,
+        )?;
+        gauge(
+            &mut enc,
+            "a2uav_edge_queue_capacity",
+            "Bound of the inference queue",
+            self.live.queue_capacity,
+        )?;
+        gauge(
+            &mut enc,
+            "a2uav_edge_inference_workers",
+            "Inference worker threads",
+            self.live.workers,
+        )?;
+        ConstGauge::new(r.deadline_ms / 1000.0).encode(enc.encode_descriptor(
+            "a2uav_deadline",
+            "The deadline Δ tasks are judged against",
+            Some(&Unit::Seconds),
+            MetricType::Gauge,
+        )?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::Outcome;
+    use a2uav_common::planning::deadline::DeadlineMode;
+
+    fn outcome(uav: u32, id: u64, target: u32, latency_us: u64, right: bool) -> Outcome {
+        Outcome {
+            origin_uav: uav,
+            task_id: id,
+            target_id: target,
+            created_us: 1_000_000,
+            arrival_us: 1_000_000 + latency_us,
+            completion_us: 1_000_000 + latency_us + 5_000,
+            predicted: Some(if right { 7 } else { 8 }),
+            ground_truth: Some(7),
+        }
+    }
+
+    #[test]
+    fn the_page_holds_the_reports_counts_and_exact_buckets() {
+        let mut acc = Accounting::new(100_000, DeadlineMode::Arrival);
+        acc.record(&outcome(3, 0, 1, 40_000, true)); // on time, right
+        acc.record(&outcome(3, 2, 1, 100_000, false)); // on time (= Δ), wrong
+        acc.record(&outcome(4, 0, 2, 250_000, true)); // late
+        acc.refused(Refusal::TooLong);
+        let page = render(
+            &acc,
+            Live {
+                queue_depth: 2,
+                queue_capacity: 64,
+                workers: 1,
+            },
+        );
+        for line in [
+            "a2uav_tasks_delivered_total 3",
+            "a2uav_tasks_accomplished_total 1",
+            "a2uav_tasks_expired_total 1",
+            "a2uav_tasks_misclassified_total 1",
+            "a2uav_target_tasks_delivered_total{target=\"1\"} 2",
+            "a2uav_target_tasks_accomplished_total{target=\"2\"} 0",
+            "a2uav_uav_tasks_delivered_total{uav=\"4\"} 1",
+            "a2uav_uav_tasks_missing_total{uav=\"3\"} 1",
+            "a2uav_refusals_total{reason=\"too_long\"} 1",
+            "a2uav_bad_connections_total 1",
+            "a2uav_edge_queue_depth 2",
+            "a2uav_deadline_seconds 0.1",
+            // 40 ms and exactly 100 ms fall in le=0.1; 250 ms in le=0.3.
+            "a2uav_task_arrival_latency_seconds_bucket{le=\"0.05\"} 1",
+            "a2uav_task_arrival_latency_seconds_bucket{le=\"0.1\"} 2",
+            "a2uav_task_arrival_latency_seconds_bucket{le=\"0.2\"} 2",
+            "a2uav_task_arrival_latency_seconds_bucket{le=\"0.3\"} 3",
+            "a2uav_task_arrival_latency_seconds_bucket{le=\"+Inf\"} 3",
+            "a2uav_task_arrival_latency_seconds_count 3",
+            "a2uav_task_arrival_latency_seconds_sum 0.39",
+            "# TYPE a2uav_task_arrival_latency_seconds histogram",
+            "# UNIT a2uav_task_arrival_latency_seconds seconds",
+        ] {
+            assert!(
+                page.lines().any(|l| l == line),
+                "no line {line:?} in\n{page}"
+            );
+        }
+        assert!(page.ends_with("# EOF\n"));
+    }
+}

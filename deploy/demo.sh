@@ -57,15 +57,18 @@ agent() { # id extra-args...
   wait_for "$out/uav$id.out" '"listening"' 30
 }
 agent_pids=()
+# Prometheus metrics of the edge (A2UAV_DEMO_HTTP to move it; docs/metrics.md).
+http=${A2UAV_DEMO_HTTP:-127.0.0.1:9185}
 # The mission record (SQLite): every task and event as it happens; a new one per demo.
 record=$out/mission.db
 rm -f "$record" "$record-wal" "$record-shm"
 if [ "$mode" = static ]; then
   echo "[demo] starting the edge server"
-  "$bin/a2uav-edge" serve --config config/edge.toml --report "$out/report.json" --record "$record" \
+  "$bin/a2uav-edge" serve --config config/edge.toml --report "$out/report.json" --record "$record" --http "$http" \
     >"$out/edge.out" 2>"$out/edge.log" & pids+=($!)
   edge_pid=$!
   wait_for "$out/edge.out" '"listening"' 60
+  echo "[demo] edge metrics (Prometheus): http://$http/metrics"
   echo "[demo] starting relays UAV 1, 2 and watchers UAV 3, 4 ($tasks tasks each)"
   agent 1; relay1=$!
   agent 2; relay2=$!
@@ -89,10 +92,11 @@ else
   fi
   echo "[demo] starting the edge server (plans config/mission-loopback.toml once the fleet is up)"
   "$bin/a2uav-edge" serve --config config/edge.toml --fleet config/fleet-mavlink.toml \
-    --mission config/mission-loopback.toml --qtable "$q" --report "$out/report.json" --record "$record" \
+    --mission config/mission-loopback.toml --qtable "$q" --report "$out/report.json" --record "$record" --http "$http" \
     >"$out/edge.out" 2>"$out/edge.log" & pids+=($!)
   edge_pid=$!
   wait_for "$out/edge.out" '"listening"' 60
+  echo "[demo] edge metrics (Prometheus): http://$http/metrics"
   echo "[demo] starting UAVs 1-4 at σ; they wait for their missions"
   for id in 1 2 3 4; do
     agent "$id" --fleet config/fleet-mavlink.toml --mission config/mission-loopback.toml --tasks "$tasks"

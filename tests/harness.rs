@@ -364,6 +364,15 @@ pub struct Sample {
 /// OpenMetrics parser (`tests/metrics/scrape.py`); panics with the parser's
 /// message if the page is not valid OpenMetrics text.
 pub fn scrape(addr: &str) -> Vec<Sample> {
+    scrape_page(addr).1
+}
+
+/// The metric families (name, type) of `http://addr/metrics`, samples or not.
+pub fn scrape_families(addr: &str) -> Vec<(String, String)> {
+    scrape_page(addr).0
+}
+
+fn scrape_page(addr: &str) -> (Vec<(String, String)>, Vec<Sample>) {
     let out = std::process::Command::new(python())
         .arg(repo().join("tests/metrics/scrape.py"))
         .arg(format!("http://{addr}/metrics"))
@@ -374,22 +383,33 @@ pub fn scrape(addr: &str) -> Vec<Sample> {
         "scrape of {addr} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    String::from_utf8_lossy(&out.stdout)
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            Sample {
-                name: v["name"].as_str().unwrap().to_owned(),
-                labels: v["labels"]
-                    .as_object()
-                    .unwrap()
-                    .iter()
-                    .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_owned()))
-                    .collect(),
-                value: v["value"].as_f64().unwrap(),
-            }
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let families = lines
+        .iter()
+        .filter(|v| v.get("name").is_none())
+        .map(|v| {
+            let s = |k: &str| v[k].as_str().unwrap().to_owned();
+            (s("family"), s("type"))
         })
-        .collect()
+        .collect();
+    let samples = lines
+        .into_iter()
+        .filter(|v| v.get("name").is_some())
+        .map(|v| Sample {
+            name: v["name"].as_str().unwrap().to_owned(),
+            labels: v["labels"]
+                .as_object()
+                .unwrap()
+                .iter()
+                .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_owned()))
+                .collect(),
+            value: v["value"].as_f64().unwrap(),
+        })
+        .collect();
+    (families, samples)
 }
 
 /// The value of the sample `name` whose labels include every pair of

@@ -20,7 +20,9 @@ use a2uav_common::config::load_toml;
 use a2uav_common::planning::labels::wnid_of_file_name;
 use a2uav_common::planning::scenario::Scenarios;
 use a2uav_edge::classifier::Classifier;
-use a2uav_tests::{Daemon, TempDir, bin, datasets, free_port, repo, sample, scrape, start_edge};
+use a2uav_tests::{
+    Daemon, TempDir, bin, datasets, free_port, repo, sample, scrape, scrape_families, start_edge,
+};
 use serde_json::Value;
 
 const TASKS: u64 = 40;
@@ -262,6 +264,7 @@ fn two_hop_fleet(link: Link) {
         assert_eq!(done["generated"], TASKS);
     }
     let mut watcher_sent_seen = 0.0;
+    let mut watcher_families = Vec::new();
     if metrics {
         let w = &WATCHERS[0];
         let page = scrape(&watcher_http);
@@ -281,6 +284,7 @@ fn two_hop_fleet(link: Link) {
             Some(f64::from(w.level))
         );
         watcher_sent_seen = sample(&page, "a2uav_agent_tasks_sent_total", &uav).unwrap();
+        watcher_families = scrape_families(&watcher_http);
         // Traffic moved the edge's counters.
         let mid = scrape(&edge_http);
         assert!(
@@ -327,6 +331,37 @@ fn two_hop_fleet(link: Link) {
         }
         let w = &stats[0];
         assert!(w["sent"].as_f64().unwrap() >= watcher_sent_seen, "{w}");
+        // Every metric the shipped Grafana dashboard and Prometheus alerts
+        // query is one the daemons expose.
+        let mut exposed = scrape_families(&edge_http);
+        exposed.extend(watcher_families.iter().cloned());
+        for file in [
+            "deploy/grafana/a2uav-mission.json",
+            "deploy/prometheus/alerts.yml",
+        ] {
+            let text = std::fs::read_to_string(repo().join(file)).unwrap();
+            let mut queried = 0;
+            for (i, _) in text.match_indices("a2uav_") {
+                let name: String = text[i..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                if name == "a2uav_" || name.starts_with("a2uav_mission") {
+                    continue; // the dashboard's uid, not a metric
+                }
+                queried += 1;
+                let known = exposed.iter().any(|(family, kind)| {
+                    let suffixes: &[&str] = match kind.as_str() {
+                        "counter" => &["_total"],
+                        "histogram" => &["_bucket", "_count", "_sum"],
+                        _ => &[""],
+                    };
+                    suffixes.iter().any(|s| name == format!("{family}{s}"))
+                });
+                assert!(known, "{file} queries {name}, which no daemon exposes");
+            }
+            assert!(queried >= 5, "{file}: only {queried} metrics found");
+        }
     }
     let status = edge.terminate(Duration::from_secs(60));
     assert!(

@@ -246,3 +246,28 @@ impl ServeConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_metrics_address_is_named_with_its_file() {
+        let err = a2uav_common::config::parse_toml::<ServeSettings>(
+            Path::new("edge.toml"),
+            "http_addr = \"0.0.0.0\"",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            err,
+            "edge.toml: field `http_addr`: expected IP:PORT like \"127.0.0.1:9100\", got \"0.0.0.0\""
+        );
+        let ok = a2uav_common::config::parse_toml::<ServeSettings>(
+            Path::new("edge.toml"),
+            "http_addr = \"127.0.0.1:9185\"",
+        )
+        .unwrap();
+        assert_eq!(ok.http_addr.as_deref(), Some("127.0.0.1:9185"));
+    }
+}

@@ -1,6 +1,6 @@
 """Scrape an A²-UAV daemon's /metrics and parse it with the Prometheus
 project's own OpenMetrics parser (prometheus_client), as a Prometheus
-server would; print the samples as JSON lines.
+server would; print each metric family, then its samples, as JSON lines.
 
     scrape.py http://127.0.0.1:9100/metrics
 
@@ -27,6 +27,7 @@ except Exception as e:  # the parser's own error, as Prometheus would report it
     print(f"{url}: not OpenMetrics text: {e}", file=sys.stderr)
     sys.exit(1)
 for f in families:
+    print(json.dumps({"family": f.name, "type": f.type}))
     for s in f.samples:
         print(json.dumps({"family": f.name, "type": f.type, "name": s.name,
                           "labels": s.labels, "value": s.value}))

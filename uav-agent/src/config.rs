@@ -491,5 +491,15 @@ mod tests {
             err.starts_with("agent.toml:") && err.contains("fps"),
             "{err}"
         );
+        let err = a2uav_common::config::parse_toml::<AgentSettings>(
+            Path::new("agent.toml"),
+            "http_addr = \"localhost:9201\"",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            err,
+            "agent.toml: field `http_addr`: expected IP:PORT like \"127.0.0.1:9100\", got \"localhost:9201\""
+        );
     }
 }

@@ -285,12 +285,16 @@ fn two_hop_fleet(link: Link) {
         );
         watcher_sent_seen = sample(&page, "a2uav_agent_tasks_sent_total", &uav).unwrap();
         watcher_families = scrape_families(&watcher_http);
-        // Traffic moved the edge's counters.
-        let mid = scrape(&edge_http);
-        assert!(
-            sample(&mid, "a2uav_tasks_delivered_total", &[]).unwrap() > 0.0,
-            "{mid:?}"
-        );
+        // Traffic moves the edge's counters (polled: the first tasks may
+        // still be on their way or in inference).
+        let until = std::time::Instant::now() + Duration::from_secs(30);
+        while sample(&scrape(&edge_http), "a2uav_tasks_delivered_total", &[]).unwrap() == 0.0 {
+            assert!(
+                std::time::Instant::now() < until,
+                "no delivery on the edge's page"
+            );
+            std::thread::sleep(Duration::from_millis(100)); // poll interval
+        }
     }
 
     // Stop leaves first so every hop can drain what its children sent.

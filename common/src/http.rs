@@ -64,6 +64,24 @@ pub async fn serve(
         .await
 }
 
+/// How long [`stop`] lets open scrapes finish.
+pub const STOP_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Stops a server started with [`serve`]: open requests get
+/// [`STOP_GRACE`] to finish, then the rest (a client that opened a
+/// connection and sends nothing) are cut, so a daemon's shutdown never
+/// waits on a scraper.
+pub async fn stop(
+    server: tokio::task::JoinHandle<std::io::Result<()>>,
+    signal: tokio::sync::oneshot::Sender<()>,
+) {
+    let _ = signal.send(());
+    let abort = server.abort_handle();
+    if tokio::time::timeout(STOP_GRACE, server).await.is_err() {
+        abort.abort();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -141,7 +159,13 @@ mod tests {
                 .await
                 .contains("x_total 2\n")
         );
-        stop_tx.send(()).unwrap();
-        server.await.unwrap().unwrap();
+        // A client that connects and sends half a request head does not
+        // hold the daemon's shutdown past the grace period.
+        let mut silent = tokio::net::TcpStream::connect(addr).await.unwrap();
+        silent.write_all(b"GET /metr").await.unwrap();
+        let started = tokio::time::Instant::now();
+        stop(server, stop_tx).await;
+        assert!(started.elapsed() < STOP_GRACE + std::time::Duration::from_secs(1));
+        drop(silent);
     }
 }

@@ -3,7 +3,8 @@ groups:
   - name: a2uav
     rules:
       - alert: TargetStarving
-        # A target that had traffic accomplishes nothing for a minute.
+        # A target that had traffic accomplishes nothing for a minute (one
+        # whose tasks all die before the edge shows under the agents' drops).
         expr: rate(a2uav_target_tasks_delivered_total[1m]) > 0 and rate(a2uav_target_tasks_accomplished_total[1m]) == 0
         for: 1m
         labels: {severity: warning}
@@ -11,7 +12,7 @@ groups:
           summary: "target {{ $labels.target }} delivers tasks but accomplishes none"
       - alert: TasksExpiring
         # More than a quarter of the tasks that reach the edge miss Δ.
-        expr: rate(a2uav_tasks_expired_total[1m]) > 0.25 * rate(a2uav_tasks_delivered_total[1m])
+        expr: rate(a2uav_tasks_expired_total[1m]) / rate(a2uav_tasks_delivered_total[1m]) > 0.25
         for: 30s
         labels: {severity: warning}
         annotations:

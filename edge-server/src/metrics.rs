@@ -133,15 +133,17 @@ impl Collector for Snapshot {
                 ConstCounter::new(get(c)).encode(fam.encode_family(&labels)?)?;
             }
         }
+        // A gauge: a late task fills its gap, so the count can fall.
         let mut fam = enc.encode_descriptor(
             "a2uav_uav_tasks_missing",
-            "Task ids below an origin's highest received that never arrived (dropped on the way or lost in a UAV)",
+            "Task ids below an origin's highest received that have not arrived (dropped on the way, lost in a UAV, or still late)",
             None,
-            MetricType::Counter,
+            MetricType::Gauge,
         )?;
         for (u, s) in &r.sequences {
             let labels = [("uav", u.to_string())];
-            ConstCounter::new(s.missing).encode(fam.encode_family(&labels)?)?;
+            ConstGauge::new(i64::try_from(s.missing).unwrap_or(i64::MAX))
+                .encode(fam.encode_family(&labels)?)?;
         }
         histogram(
             &mut enc,
@@ -240,7 +242,7 @@ mod tests {
             "a2uav_target_tasks_delivered_total{target=\"1\"} 2",
             "a2uav_target_tasks_accomplished_total{target=\"2\"} 0",
             "a2uav_uav_tasks_delivered_total{uav=\"4\"} 1",
-            "a2uav_uav_tasks_missing_total{uav=\"3\"} 1",
+            "a2uav_uav_tasks_missing{uav=\"3\"} 1",
             "a2uav_refusals_total{reason=\"too_long\"} 1",
             "a2uav_bad_connections_total 1",
             "a2uav_edge_queue_depth 2",

@@ -308,8 +308,7 @@ pub async fn run(
     write_report(cfg.report.as_ref(), &report);
     // Up to here a scrape still saw the tally grow; now it is final.
     if let Some((server, stop)) = http {
-        let _ = stop.send(());
-        let _ = server.await;
+        a2uav_common::http::stop(server, stop).await;
     }
     Ok(report)
 }

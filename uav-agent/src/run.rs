@@ -345,8 +345,7 @@ pub async fn run(
         "agent stopped"
     );
     if let Some((server, stop)) = http {
-        let _ = stop.send(());
-        let _ = server.await;
+        a2uav_common::http::stop(server, stop).await;
     }
     Ok(final_stats)
 }

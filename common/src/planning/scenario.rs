@@ -108,9 +108,9 @@ mod tests {
     }
 
     /// The widened pools (config/scenarios-widened.toml) keep every class of
-    /// their paper scenario and, in the shared 800-image sample, hold enough
-    /// images that each of two cross-fitting folds has 20 to learn from and
-    /// 20 to score on (docs/evaluation.md, "Widened scenarios").
+    /// their paper scenario and hold at least 40 images of the shared
+    /// 800-image sample (how those split into folds, 23–64 per fold, is
+    /// printed by `evaluate` and kept in docs/figures/eval-wide/a-folds.json).
     #[test]
     fn widened_scenarios_contain_the_papers_and_hold_40_images_of_the_sample() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");

@@ -57,7 +57,8 @@ agent() { # id extra-args...
   wait_for "$out/uav$id.out" '"listening"' 30
 }
 agent_pids=()
-# Prometheus metrics of the edge (A2UAV_DEMO_HTTP to move it; docs/metrics.md).
+# Prometheus metrics and the live dashboard of the edge (A2UAV_DEMO_HTTP to
+# move them; docs/metrics.md, docs/dashboard.md).
 http=${A2UAV_DEMO_HTTP:-127.0.0.1:9185}
 # The mission record (SQLite): every task and event as it happens; a new one per demo.
 record=$out/mission.db
@@ -97,6 +98,7 @@ else
   edge_pid=$!
   wait_for "$out/edge.out" '"listening"' 60
   echo "[demo] edge metrics (Prometheus): http://$http/metrics"
+  echo "[demo] live dashboard (formation, targets, latency, events): http://$http/"
   echo "[demo] starting UAVs 1-4 at σ; they wait for their missions"
   for id in 1 2 3 4; do
     agent "$id" --fleet config/fleet-mavlink.toml --mission config/mission-loopback.toml --tasks "$tasks"

@@ -9,7 +9,8 @@
 #     models/efficientnet-lite0.onnx          (converted by convert_efficientnet_lite.py)
 #     models/imagenet-classes.tsv             (label map)
 #     venv/                                   (numpy + onnx for the converter; prometheus-client for the metrics tests; pymavlink
-#                                              for the MAVLink interop tests)
+#                                              for the MAVLink interop tests; playwright, driving Debian's chromium,
+#                                              for the dashboard test)
 #     ns3/a2uav-scenario                      (deploy/ns3/a2uav-scenario.cc on the PyPI ns3 wheel)
 #     env                                     (source it: exports ORT_DYLIB_PATH, A2UAV_HOME)
 #
@@ -32,7 +33,7 @@ log() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 mkdir -p "$home"/{wheels,onnxruntime,models}
 
 if [ "${A2UAV_SKIP_APT:-0}" != 1 ] && command -v apt-get >/dev/null; then
-  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel)
+  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel chromium)
   missing=()
   for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
   if [ ${#missing[@]} -gt 0 ]; then
@@ -62,6 +63,13 @@ fi
 "$home/venv/bin/python" -c "import prometheus_client" 2>/dev/null || {
   log "installing prometheus-client into the venv"
   "$home/venv/bin/pip" install -q --disable-pip-version-check "prometheus-client>=0.20,<1"
+}
+
+# Playwright drives Debian's Chromium (no browser download) in the
+# dashboard test (tests/dashboard/check.py).
+"$home/venv/bin/python" -c "import playwright" 2>/dev/null || {
+  log "installing playwright into the venv"
+  "$home/venv/bin/pip" install -q --disable-pip-version-check "playwright>=1.40,<2"
 }
 
 # ONNX Runtime: the shared library inside the official PyPI wheel.

@@ -10,7 +10,8 @@
 //! control socket (`a2uav-edge mission add-target`): a bad scenario and a
 //! position outside the area are refused and change nothing, a good one is
 //! planned, pushed, and its tasks arrive. Run with `--on-loss none`, the
-//! same kill leaves the watcher sending into a dead next hop.
+//! same kill leaves the watcher sending into a dead next hop. The edge's
+//! dashboard is checked against such a fleet in headless Chromium.
 //!
 //! Timing figures (detection, repair, first task after the kill) are
 //! printed for docs/fleet-control.md, not asserted (speed is measured, not
@@ -109,6 +110,18 @@ fn start_with(
     mission_text: &str,
     extra: impl Fn(u32) -> Vec<String>,
 ) -> Fleet {
+    start_full(tag, on_loss, ids, mission_text, extra, &[])
+}
+
+/// As [`start_with`], with `edge_extra` arguments for the edge.
+fn start_full(
+    tag: &str,
+    on_loss: &str,
+    ids: &[u32],
+    mission_text: &str,
+    extra: impl Fn(u32) -> Vec<String>,
+    edge_extra: &[String],
+) -> Fleet {
     let dir = TempDir::new(tag);
     let ports: BTreeMap<u32, u16> = ids.iter().map(|&i| (i, free_port())).collect();
     let (edge_data, mav) = (free_port(), free_port());
@@ -147,6 +160,7 @@ fn start_with(
     ]
     .iter()
     .map(|a| a.to_string())
+    .chain(edge_extra.iter().cloned())
     .collect();
     let edge_args = args.clone();
     let mut edge = Daemon::start("edge", &bin("a2uav-edge"), &args, &dir.0, &model_env());
@@ -983,4 +997,216 @@ fn six_agents_recover_from_a_killed_relay_close_to_a_fresh_plan_for_the_survivor
     // Without repair target 1 accomplishes nothing more; with it, it does.
     assert!(repaired.rate > none.rate, "{repaired:?} vs {none:?}");
     assert!(fresh.rate > none.rate, "{fresh:?} vs {none:?}");
+}
+
+/// The edge's dashboard against a running mission (σ ← relay ← watcher,
+/// one idle UAV): headless Chromium draws one marker per UAV and per
+/// target, lists the plan push, and gets its live updates with no console
+/// error; bad requests get their 4xx and change nothing; an authorised
+/// write adds a target the fleet then watches. Needs `deploy/setup.sh`
+/// (Chromium and Playwright).
+#[test]
+fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
+    let _one = one_fleet();
+    let secret = TempDir::new("dashboard-token");
+    let token_file = secret.path("token");
+    let token = "c2f1a9e0d4b84e7fa3b6d1e5";
+    std::fs::write(&token_file, format!("{token}\n")).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&token_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    let addr = format!("127.0.0.1:{}", free_port());
+    let ids = [1, 2, 3];
+    let mut f = start_full(
+        "fleet-dashboard",
+        "repair",
+        &ids,
+        &uavs_at_sigma(MISSION_HEAD, &ids),
+        |_| Vec::new(),
+        &[
+            "--http".into(),
+            addr.clone(),
+            "--http-token-file".into(),
+            token_file.display().to_string(),
+        ],
+    );
+    f.edge.wait_event("plan_pushed", Duration::from_secs(90));
+    // The watcher's tasks flow before the page is looked at.
+    let watcher = f.edge.events_named("plan")[0]["uavs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|u| u["role"] == "watch")
+        .unwrap()["uav"]
+        .as_u64()
+        .unwrap();
+    let mut snaps = 0;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while delivered(&mut f.edge, &mut snaps, watcher) == 0 {
+        assert!(Instant::now() < deadline, "no task from the watcher");
+    }
+
+    let shot = f.dir.path("dashboard.png");
+    let out = std::process::Command::new(a2uav_tests::python())
+        .arg(repo().join("tests/dashboard/check.py"))
+        .arg(format!("http://{addr}/"))
+        .args([
+            "--uavs",
+            "3",
+            "--targets",
+            "1",
+            "--event",
+            "plan",
+            "--event",
+            "plan_pushed",
+        ])
+        .arg("--screenshot")
+        .arg(&shot)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "check.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let page: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(page["ready"], true, "{page}");
+    assert_eq!(page["uav_markers"], serde_json::json!([1, 2, 3]), "{page}");
+    assert_eq!(page["target_markers"], serde_json::json!([1]), "{page}");
+    // Relay → σ and watcher → relay.
+    assert_eq!(page["links"], 2, "{page}");
+    assert_eq!(page["badge"], "live", "{page}");
+    assert!(page["updates"].as_u64().unwrap() >= 3, "{page}");
+    assert_eq!(page["uav_rows"], 3, "{page}");
+    // The target's row: id, scenario, an accomplished share, the plan's, tasks/s.
+    let row = page["target_rows"][0].as_array().unwrap();
+    assert_eq!(row[0], "1", "{page}");
+    assert_eq!(row[1], "maritime", "{page}");
+    assert!(row[2].as_str().unwrap().ends_with(" %"), "{page}");
+    assert!(page["latency_count"].as_u64().unwrap() > 0, "{page}");
+    assert_eq!(page["problems"], serde_json::json!([]), "{page}");
+    assert!(std::fs::metadata(&shot).unwrap().len() > 10_000);
+
+    // Bad requests: each its own 4xx, none reaches the mission.
+    let http = |method: &str, path: &str, headers: &[(&str, &str)], body: &[u8]| {
+        a2uav_tests::http(&addr, method, path, headers, body)
+    };
+    let bearer = format!("Bearer {token}");
+    let add = br#"{"cmd": "add_target", "x": 38.0, "y": 6.0, "scenario": "maritime"}"#;
+    assert_eq!(http("GET", "/admin", &[], b"").0, 404);
+    assert_eq!(http("GET", "/api/nope", &[], b"").0, 404);
+    let (code, body) = http("POST", "/api/mission", &[], add);
+    assert_eq!(code, 401, "{body}");
+    assert!(body.contains("Authorization: Bearer TOKEN"), "{body}");
+    // As long as the token, one character off.
+    let near = format!("Bearer {}X", &token[..token.len() - 1]);
+    let wrong = http(
+        "POST",
+        "/api/mission",
+        &[("Authorization", near.as_str())],
+        add,
+    );
+    assert_eq!(wrong.0, 401, "{wrong:?}");
+    let auth = [("Authorization", bearer.as_str())];
+    let (code, body) = http(
+        "POST",
+        "/api/mission",
+        &auth,
+        b"{\"cmd\": \"add_target\", \"x\": ",
+    );
+    assert_eq!(code, 400, "{body}");
+    assert!(body.contains("not an operator command"), "{body}");
+    let (code, body) = http(
+        "POST",
+        "/api/mission",
+        &auth,
+        br#"{"cmd": "launch_missiles"}"#,
+    );
+    assert_eq!(code, 400, "{body}");
+    // Declared over the limit: refused before the body is read (only a
+    // little of it is sent, so no unread bytes turn the close into a reset).
+    let (code, body) = http(
+        "POST",
+        "/api/mission",
+        &[
+            ("Authorization", bearer.as_str()),
+            ("Content-Length", "65536"),
+        ],
+        b"",
+    );
+    assert_eq!(code, 413, "{body}");
+    assert_eq!(http("GET", "/api/mission", &[], b"").0, 405);
+    // A command the mission refuses: a 422 with the reason.
+    let (code, body) = http(
+        "POST",
+        "/api/mission",
+        &auth,
+        br#"{"cmd": "add_target", "x": 38.0, "y": 6.0, "scenario": "volcano"}"#,
+    );
+    assert_eq!(code, 422, "{body}");
+    assert!(body.contains("volcano"), "{body}");
+
+    // Nothing changed: one target, the same plan, tasks still flowing.
+    let (code, state) = http("GET", "/api/state", &[], b"");
+    assert_eq!(code, 200);
+    let state: Value = serde_json::from_str(&state).unwrap();
+    assert_eq!(state["targets"].as_array().unwrap().len(), 1, "{state}");
+    assert!(state["latency"]["count"].as_u64().unwrap() > 0, "{state}");
+    assert!(
+        state["targets"][0]["accomplished_pct"].as_f64().is_some(),
+        "{state}"
+    );
+    assert_eq!(f.edge.events_named("plan").len(), 1);
+    let before = delivered(&mut f.edge, &mut snaps, watcher);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while delivered(&mut f.edge, &mut snaps, watcher) <= before {
+        assert!(
+            Instant::now() < deadline,
+            "tasks stopped after the bad requests"
+        );
+    }
+
+    // An authorised, good command: planned, pushed, drawn.
+    let (code, body) = http("POST", "/api/mission", &auth, add);
+    assert_eq!(code, 200, "{body}");
+    let reply: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(reply["ok"], true, "{reply}");
+    assert_eq!(reply["targets"], serde_json::json!([1, 2]), "{reply}");
+    f.edge.wait_nth("plan", 2, Duration::from_secs(10));
+    // The state document is rendered once a second: the next one has it.
+    let ids = |state: &Value| -> Vec<u64> {
+        state["targets"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["id"].as_u64().unwrap())
+            .collect()
+    };
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let state = loop {
+        let (_, text) = http("GET", "/api/state", &[], b"");
+        let state: Value = serde_json::from_str(&text).unwrap();
+        if ids(&state) == [1, 2] {
+            break state;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the new target never shows: {state}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let names: Vec<&str> = state["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names.iter().filter(|n| **n == "operator_refused").count(),
+        1,
+        "{names:?}"
+    );
+    assert!(names.contains(&"target_added"), "{names:?}");
+    let _ = stop(f);
 }

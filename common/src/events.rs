@@ -19,11 +19,48 @@ pub fn set_sink(sink: Option<Sink>) {
     *SINK.write().unwrap_or_else(PoisonError::into_inner) = sink;
 }
 
+static LISTENERS: RwLock<Vec<(u64, Sink)>> = RwLock::new(Vec::new());
+static NEXT_LISTENER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// A listener added by [`listen`]; it hears events until this is dropped.
+#[derive(Debug)]
+pub struct Listening(u64);
+
+impl Drop for Listening {
+    fn drop(&mut self) {
+        LISTENERS
+            .write()
+            .unwrap_or_else(PoisonError::into_inner)
+            .retain(|(id, _)| *id != self.0);
+    }
+}
+
+/// Every later [`emit`] also goes to `listener`, synchronously and in
+/// order, until the returned guard is dropped (the edge's dashboard). A
+/// listener must be quick: it runs on the emitting thread.
+pub fn listen(listener: Sink) -> Listening {
+    let id = NEXT_LISTENER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    LISTENERS
+        .write()
+        .unwrap_or_else(PoisonError::into_inner)
+        .push((id, listener));
+    Listening(id)
+}
+
 /// Writes `{"event": name, ...fields}` as one line and flushes.
 pub fn emit(name: &str, fields: Value) {
     let sink = SINK.read().unwrap_or_else(PoisonError::into_inner).clone();
     if let Some(sink) = sink {
         sink(name, &fields);
+    }
+    let listeners: Vec<Sink> = LISTENERS
+        .read()
+        .unwrap_or_else(PoisonError::into_inner)
+        .iter()
+        .map(|(_, l)| l.clone())
+        .collect();
+    for l in listeners {
+        l(name, &fields);
     }
     let mut obj = serde_json::Map::new();
     obj.insert("event".into(), Value::from(name));
@@ -35,4 +72,29 @@ pub fn emit(name: &str, fields: Value) {
     // A closed stdout must not take the daemon down.
     let _ = writeln!(out, "{line}");
     let _ = out.flush();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Mutex;
+
+    #[test]
+    fn a_listener_hears_events_until_its_guard_is_dropped() {
+        let heard = Arc::new(Mutex::new(Vec::new()));
+        let h = heard.clone();
+        let guard = listen(Arc::new(move |name: &str, fields: &Value| {
+            if name.starts_with("listener_test") {
+                h.lock().unwrap().push((name.to_string(), fields.clone()));
+            }
+        }));
+        emit("listener_test_a", serde_json::json!({ "n": 1 }));
+        drop(guard);
+        emit("listener_test_b", serde_json::json!({ "n": 2 }));
+        let heard = heard.lock().unwrap().clone();
+        assert_eq!(
+            heard,
+            vec![("listener_test_a".to_string(), serde_json::json!({ "n": 1 }))]
+        );
+    }
 }

@@ -1,12 +1,13 @@
 //! The daemons' HTTP listener (`--http ADDR`, TOML `http_addr`): `GET
 //! /metrics` in the OpenMetrics text format that Prometheus scrapes.
 //!
-//! Off unless an address is given. The page is rendered at each scrape from
+//! Off unless an address is given. A daemon may merge routes of its own
+//! (the edge's dashboard, `edge-server/src/dashboard/routes.rs`). The page is rendered at each scrape from
 //! the daemon's own tallies (a closure), so what Prometheus sees is what the
 //! daemon's report says, with no second set of counters to drift from it.
-//! Anything but `GET /metrics` is answered by axum's defaults (404 for an
-//! unknown path, 405 for another method); hyper bounds the request head, and
-//! no request body is ever read. The listener stops with the daemon.
+//! Anything but `GET /metrics` and the merged routes is answered by axum's
+//! defaults (404 for an unknown path, 405 for another method); hyper bounds
+//! the request head, and `/metrics` reads no request body. The listener stops with the daemon.
 
 use std::future::Future;
 use std::sync::Arc;
@@ -53,13 +54,19 @@ pub fn router(render: Render) -> Router {
     )
 }
 
-/// Serves `listener` until `shutdown` resolves.
+/// Serves `/metrics` (and, merged in, the daemon's `extra` routes) on
+/// `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
     render: Render,
+    extra: Option<Router>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    axum::serve(listener, router(render))
+    let routes = match extra {
+        Some(r) => router(render).merge(r),
+        None => router(render),
+    };
+    axum::serve(listener, routes)
         .with_graceful_shutdown(shutdown)
         .await
 }
@@ -121,7 +128,7 @@ mod tests {
             let k = counter.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
             format!("# TYPE x counter\nx_total {k}\n# EOF\n")
         });
-        let server = tokio::spawn(serve(listener, render, async {
+        let server = tokio::spawn(serve(listener, render, None, async {
             stop_rx.await.ok();
         }));
         let get = |path: &str| {

@@ -93,6 +93,7 @@ fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
             tcp_tls: None,
             fleet_tree: None,
             http: None,
+            http_token: None,
         };
         let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
         let (_req_tx, req_rx) = tokio::sync::mpsc::channel(1);

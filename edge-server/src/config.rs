@@ -62,6 +62,12 @@ pub struct ServeSettings {
     /// off unless set). TOML: `http_addr`.
     #[arg(long = "http", value_name = "ADDR")]
     pub http_addr: Option<String>,
+    /// File holding the token that allows the dashboard's write actions
+    /// (`POST /api/mission` with `Authorization: Bearer TOKEN`): at least
+    /// 16 characters, mode 0600. Without it the dashboard is read-only.
+    /// TOML: `http_token_file`.
+    #[arg(long, value_name = "FILE")]
+    pub http_token_file: Option<PathBuf>,
 }
 
 fn parse_mode(s: &str) -> Result<DeadlineMode, String> {
@@ -93,6 +99,12 @@ impl Validate for ServeSettings {
             ));
         }
         a2uav_common::http::validate_addr(self.http_addr.as_deref())?;
+        if self.http_token_file.is_some() && self.http_addr.is_none() {
+            return Err(FieldError::new(
+                "http_token_file",
+                "needs http_addr: without an HTTP listener there is no dashboard to write through",
+            ));
+        }
         Ok(())
     }
 }
@@ -128,6 +140,7 @@ impl ServeSettings {
             record: self.record.or(f.record),
             drain_timeout_ms: self.drain_timeout_ms.or(f.drain_timeout_ms),
             http_addr: self.http_addr.or(f.http_addr),
+            http_token_file: self.http_token_file.or(f.http_token_file),
         }
     }
 }
@@ -158,6 +171,46 @@ pub struct ServeConfig {
     pub fleet_tree: Option<Vec<(u32, a2uav_common::planning::vocabulary::NextHop)>>,
     /// The `/metrics` listener's address (`--http`); `None`: off.
     pub http: Option<String>,
+    /// The dashboard's write token (`http_token_file`); `None`: read-only.
+    pub http_token: Option<Token>,
+}
+
+/// A secret that `Debug` does not print.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Token(pub String);
+
+impl std::fmt::Debug for Token {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Token(…)")
+    }
+}
+
+/// Shortest write token accepted.
+pub const MIN_TOKEN_LEN: usize = 16;
+
+/// Reads the dashboard's write token from `path`: one line, at least
+/// [`MIN_TOKEN_LEN`] characters, in a file only its owner can read.
+pub fn read_token(path: &Path) -> Result<Token, String> {
+    use std::os::unix::fs::PermissionsExt;
+    let meta = std::fs::metadata(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mode = meta.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        return Err(format!(
+            "{}: mode {mode:o} lets others read the token; run `chmod 600 {}`",
+            path.display(),
+            path.display()
+        ));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let token = text.trim();
+    if token.len() < MIN_TOKEN_LEN || token.chars().any(|c| c.is_whitespace() || c.is_control()) {
+        return Err(format!(
+            "{}: expected one token of at least {MIN_TOKEN_LEN} characters without spaces (e.g. `openssl rand -hex 24`), got {} characters",
+            path.display(),
+            token.chars().count()
+        ));
+    }
+    Ok(Token(token.to_string()))
 }
 
 /// The state the edge's parts share while it runs, handed to
@@ -170,10 +223,19 @@ pub struct Shared {
     /// Which hop may carry which origin's frames (QUIC peers are
     /// authenticated); updated by every plan pushed.
     pub routes: Routes,
+    /// The dashboard's view, hearing every event from the moment these
+    /// handles are made (`None` without `--http`).
+    pub dashboard: Option<crate::dashboard::Live>,
+    /// The control plane's fleet state (a mission only).
+    pub fleet: Option<crate::control::FleetState>,
+    /// Where operator commands go (a mission only): the dashboard's writes
+    /// join the control socket's.
+    pub operator: Option<tokio::sync::mpsc::Sender<crate::operator::Request>>,
 }
 
 impl Shared {
-    /// Fresh handles for `cfg`: no clock offsets yet, the fleet file's routes.
+    /// Fresh handles for `cfg`: no clock offsets yet, the fleet file's
+    /// routes, and the dashboard's view when `--http` is set.
     pub fn for_config(cfg: &ServeConfig) -> Self {
         Self {
             clocks: Default::default(),
@@ -181,6 +243,12 @@ impl Shared {
                 .fleet_tree
                 .clone()
                 .map_or_else(Routes::default, Routes::tree),
+            dashboard: cfg
+                .http
+                .as_ref()
+                .map(|_| crate::dashboard::Live::start(cfg.deadline_us as f64 / 1000.0)),
+            fleet: None,
+            operator: None,
         }
     }
 }
@@ -230,6 +298,12 @@ impl ServeConfig {
             tls,
             tcp_tls,
             fleet_tree,
+            http_token: match &s.http_token_file {
+                Some(p) => {
+                    Some(read_token(p).map_err(|e| anyhow::anyhow!("`http_token_file`: {e}"))?)
+                }
+                None => None,
+            },
             http: s.http_addr,
         })
     }
@@ -250,6 +324,68 @@ impl ServeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn token_file(dir: &Path, text: &str, mode: u32) -> PathBuf {
+        use std::os::unix::fs::PermissionsExt;
+        let p = dir.join(format!("token-{mode:o}-{}", text.len()));
+        std::fs::write(&p, text).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+        p
+    }
+
+    #[test]
+    fn a_write_token_must_be_private_long_and_one_word() {
+        let dir = std::env::temp_dir().join(format!("a2uav-token-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = token_file(&dir, "0123456789abcdef0123\n", 0o600);
+        assert_eq!(
+            read_token(&good).unwrap(),
+            Token("0123456789abcdef0123".into())
+        );
+        assert_eq!(format!("{:?}", read_token(&good).unwrap()), "Token(…)");
+        let open = token_file(&dir, "0123456789abcdef0123", 0o644);
+        let e = read_token(&open).unwrap_err();
+        let want = format!(
+            "mode 644 lets others read the token; run `chmod 600 {}`",
+            open.display()
+        );
+        assert!(e.ends_with(&want), "{e}");
+        let short = token_file(&dir, "abc", 0o600);
+        let e = read_token(&short).unwrap_err();
+        assert!(
+            e.contains("expected one token of at least 16 characters"),
+            "{e}"
+        );
+        assert!(e.ends_with("got 3 characters"), "{e}");
+        let two = token_file(&dir, "0123456789 abcdef0123", 0o600);
+        assert!(read_token(&two).unwrap_err().contains("without spaces"));
+        let missing = dir.join("nope");
+        assert!(
+            read_token(&missing)
+                .unwrap_err()
+                .starts_with(&missing.display().to_string())
+        );
+        // Named by its setting when the edge resolves its configuration.
+        let settings = ServeSettings {
+            deadline_ms: Some(500),
+            http_addr: Some("127.0.0.1:0".into()),
+            http_token_file: Some(short),
+            ..Default::default()
+        };
+        let e = ServeConfig::resolve(settings, PathBuf::from("m.toml")).unwrap_err();
+        assert!(e.to_string().starts_with("`http_token_file`: "), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        let err = a2uav_common::config::parse_toml::<ServeSettings>(
+            Path::new("edge.toml"),
+            "http_token_file = \"/etc/a2uav/dashboard.token\"",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            err,
+            "edge.toml: field `http_token_file`: needs http_addr: without an HTTP listener there is no dashboard to write through"
+        );
+    }
 
     #[test]
     fn a_bad_metrics_address_is_named_with_its_file() {

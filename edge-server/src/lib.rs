@@ -25,6 +25,7 @@ pub mod calibrate;
 pub mod classifier;
 pub mod config;
 pub mod control;
+pub mod dashboard;
 pub mod evaluate;
 pub mod failure_sweep;
 pub mod fleet_controller;

@@ -241,7 +241,9 @@ fn active_set(f: &Formation) -> BTreeSet<u8> {
         .collect()
 }
 
-fn emit_plan(f: &Formation, plan_ms: f64, reason: &str) {
+/// The `plan` event: a summary per UAV, and the whole formation (the
+/// dashboard draws it; the mission record keeps it).
+fn emit_plan(f: &Formation, fps: f64, plan_ms: f64, reason: &str) {
     let roles: Vec<serde_json::Value> = f
         .uavs
         .iter()
@@ -256,6 +258,8 @@ fn emit_plan(f: &Formation, plan_ms: f64, reason: &str) {
             "expected_accomplished_per_s": f.expected_accomplished_per_s,
             "active": f.active_uavs().count(),
             "plan_ms": plan_ms,
+            "fps": fps,
+            "formation": f,
         }),
     );
 }
@@ -395,7 +399,7 @@ async fn repair_after(
             }),
         );
         info!(?lost, kind = ?r.kind, changed = ?r.changed, plan_ms, "repairing the formation");
-        emit_plan(&r.formation, plan_ms, "repair");
+        emit_plan(&r.formation, m.mission.fps, plan_ms, "repair");
         let new = Plan {
             formation: r.formation,
             mission: survivors,
@@ -587,6 +591,7 @@ async fn operate(
         Ok(x) => x,
         Err(e) => {
             warn!(error = %e, "operator command refused");
+            emit("operator_refused", json!({ "error": e.to_string() }));
             return Ok(json!({ "ok": false, "error": e.to_string() }));
         }
     };
@@ -625,7 +630,7 @@ async fn operate(
         Edit::TargetRemoved(id) => emit("target_removed", json!({ "target": id })),
         Edit::Nothing => {}
     }
-    emit_plan(&f, plan_ms, "operator");
+    emit_plan(&f, m.mission.fps, plan_ms, "operator");
     let new = Plan {
         formation: f,
         mission: edited,
@@ -733,7 +738,7 @@ pub async fn run(
 ) -> Result<Report, OrchestrateError> {
     // The data plane judges tasks on the offsets the control plane
     // measures, and checks QUIC peers against the routes it pushes.
-    let shared = crate::config::Shared::for_config(&cfg);
+    let mut shared = crate::config::Shared::for_config(&cfg);
     let routes = shared.routes.clone();
     // Under MAVLink control the fleet file's routes are only a fallback the
     // UAVs do not follow, and a restarted edge's fleet may still fly the
@@ -750,6 +755,8 @@ pub async fn run(
     .await?;
     let fleet_state = ctl.fleet.clone();
     let (operator_tx, operator_rx) = mpsc::channel(4);
+    shared.fleet = Some(fleet_state.clone());
+    shared.operator = Some(operator_tx.clone());
     let socket = match &m.control_socket {
         Some((path, explicit)) => match crate::operator::listen(path, operator_tx).await {
             Ok(task) => Some((path.clone(), task)),
@@ -844,7 +851,7 @@ pub async fn run(
                         expected_per_s = f.expected_accomplished_per_s,
                         "adopted the formation the fleet is flying"
                     );
-                    emit_plan(&f, plan_ms, "resumed");
+                    emit_plan(&f, m.mission.fps, plan_ms, "resumed");
                     routes.replace(f.uavs.iter().filter_map(|u| u.next_hop.map(|h| (u.id, h))));
                     // Nothing to push: the controller learns the plan in
                     // force, and that its UAVs stand where it puts them.
@@ -888,7 +895,12 @@ pub async fn run(
         f.validate(&mission, &m.q).map_err(|e| {
             OrchestrateError::Plan(format!("{}: invalid formation: {e}", m.planner.name()))
         })?;
-        emit_plan(&f, started.elapsed().as_secs_f64() * 1e3, "initial");
+        emit_plan(
+            &f,
+            m.mission.fps,
+            started.elapsed().as_secs_f64() * 1e3,
+            "initial",
+        );
         info!(planner = %f.planner, expected_per_s = f.expected_accomplished_per_s, "plan ready; pushing missions");
         // QUIC peers are checked against the pushed tree.
         routes.replace(f.uavs.iter().filter_map(|u| u.next_hop.map(|h| (u.id, h))));

@@ -262,6 +262,19 @@ impl Accounting {
         *self.refusals.entry(why).or_default() += 1;
     }
 
+    /// Per target, per origin UAV, and the origins' task ids: what the
+    /// dashboard samples once a second (without the report's percentiles).
+    #[allow(clippy::type_complexity)]
+    pub fn slices(
+        &self,
+    ) -> (
+        &BTreeMap<u32, Counts>,
+        &BTreeMap<u32, Counts>,
+        &BTreeMap<u32, Sequence>,
+    ) {
+        (&self.per_target, &self.per_uav, &self.sequences)
+    }
+
     pub fn report(&self) -> Report {
         Report {
             deadline_ms: self.deadline_us as f64 / 1000.0,

@@ -215,7 +215,7 @@ pub async fn run(
         Arc::new(move |why| acc.refused(why))
     };
     let http = match &cfg.http {
-        Some(addr) => Some(metrics_listener(addr, &accounting, &job_tx, &cfg).await?),
+        Some(addr) => Some(metrics_listener(addr, &accounting, &job_tx, &cfg, &shared).await?),
         None => None,
     };
     accounting.write(record::MissionRecord::serving);
@@ -307,7 +307,13 @@ pub async fn run(
     let report = accounting.report();
     write_report(cfg.report.as_ref(), &report);
     // Up to here a scrape still saw the tally grow; now it is final.
-    if let Some((server, stop)) = http {
+    if let Some((server, stop, sampler)) = http {
+        // The dashboard's streams end with its sampler, so the listener's
+        // graceful stop does not wait on an open page.
+        if let Some(s) = sampler {
+            s.abort();
+            let _ = s.await;
+        }
         a2uav_common::http::stop(server, stop).await;
     }
     Ok(report)
@@ -316,6 +322,7 @@ pub async fn run(
 type MetricsServer = (
     tokio::task::JoinHandle<std::io::Result<()>>,
     tokio::sync::oneshot::Sender<()>,
+    Option<tokio::task::JoinHandle<()>>,
 );
 
 /// `/metrics` on `addr`, rendered from the tally and the job queue.
@@ -324,6 +331,7 @@ async fn metrics_listener(
     accounting: &SharedAccounting,
     jobs: &mpsc::Sender<Job>,
     cfg: &ServeConfig,
+    shared: &crate::config::Shared,
 ) -> Result<MetricsServer, ServeError> {
     let listener = a2uav_common::http::bind(addr)
         .await
@@ -350,13 +358,62 @@ async fn metrics_listener(
             },
         )
     });
+    let (routes, sampler) = match shared.dashboard.clone() {
+        Some(live) => {
+            let (r, s) = dashboard(live, accounting, cfg, shared);
+            (Some(r), Some(s))
+        }
+        None => (None, None),
+    };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(a2uav_common::http::serve(listener, render, async {
+    let server = tokio::spawn(a2uav_common::http::serve(listener, render, routes, async {
         stop_rx.await.ok();
     }));
     emit("metrics_listening", json!({ "addr": at }));
-    info!(addr = %at, "Prometheus metrics at http://{at}/metrics");
-    Ok((server, stop_tx))
+    info!(addr = %at, "Prometheus metrics at http://{at}/metrics, dashboard at http://{at}/");
+    if cfg.http_token.is_none() {
+        info!("the dashboard is read-only (no http_token_file)");
+    }
+    Ok((server, stop_tx, sampler))
+}
+
+/// The dashboard's routes, and the task that samples the tally into its
+/// view once a second and renders the state document that `/api/state`
+/// and the event streams hand out (aborted when the edge stops, which
+/// ends the streams).
+fn dashboard(
+    live: crate::dashboard::Live,
+    accounting: &SharedAccounting,
+    cfg: &ServeConfig,
+    shared: &crate::config::Shared,
+) -> (axum::Router, tokio::task::JoinHandle<()>) {
+    use crate::dashboard::routes::{Context, MAX_STREAMS, router};
+    let (tx, rx) = watch::channel::<Arc<str>>(Arc::from("{}"));
+    let ctx = Context {
+        live: live.clone(),
+        fleet: shared.fleet.clone(),
+        operator: shared.operator.clone(),
+        token: cfg.http_token.as_ref().map(|t| t.0.clone()),
+        states: rx,
+        streams: Arc::new(tokio::sync::Semaphore::new(MAX_STREAMS)),
+    };
+    let (acc, sampler) = (Arc::downgrade(accounting), ctx.clone());
+    let started = std::time::Instant::now();
+    let task = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(std::time::Duration::from_secs(1));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            tick.tick().await;
+            let Some(acc) = acc.upgrade() else { break };
+            let tally = crate::dashboard::Tally::of(&acc.acc());
+            drop(acc);
+            live.sample(started.elapsed().as_secs_f64(), tally);
+            // Once a second however many pages ask: requests cannot make
+            // the edge render more.
+            tx.send_replace(Arc::from(sampler.render()));
+        }
+    });
+    (router(ctx), task)
 }
 
 fn write_report(path: Option<&PathBuf>, report: &Report) {

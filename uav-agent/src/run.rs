@@ -395,7 +395,7 @@ async fn metrics_listener(
         )
     });
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(a2uav_common::http::serve(listener, render, async {
+    let server = tokio::spawn(a2uav_common::http::serve(listener, render, None, async {
         stop_rx.await.ok();
     }));
     emit("metrics_listening", json!({ "uav": uav, "addr": at }));

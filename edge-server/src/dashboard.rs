@@ -534,6 +534,10 @@ fn describe(name: &str, f: &Value) -> String {
         "uav_home" => format!("UAV {} sent home", n("uav")),
         "target_added" => format!("target {} added ({})", n("target"), n("scenario")),
         "target_removed" => format!("target {} removed", n("target")),
+        "metrics_listening" => format!(
+            "serving /metrics and this dashboard on {}",
+            f.get("addr").and_then(Value::as_str).unwrap_or("?")
+        ),
         "level_changed" => format!("UAV {} level {} → {}", n("uav"), n("from"), n("to")),
         _ => {
             let mut s = name.replace('_', " ");

@@ -17,10 +17,11 @@ function fmt(v, digits = 1, unit = "") {
   return v === null || v === undefined ? "–" : `${Number(v).toFixed(digits)}${unit}`;
 }
 
-// Green (idle link) to red (the busiest one).
+// Pale blue (an idle link) to dark blue (the busiest one); red is kept
+// for lost UAVs.
 function loadColour(load) {
-  const hue = 120 * (1 - Math.max(0, Math.min(1, load)));
-  return `hsl(${hue}, 70%, 42%)`;
+  const l = Math.max(0, Math.min(1, load));
+  return `hsl(212, 75%, ${78 - 50 * l}%)`;
 }
 
 function hopName(h) {
@@ -57,6 +58,7 @@ function drawMap(s) {
       class: "link", "data-from": l.from, "data-to": l.to,
       x1: X(a[0]), y1: Y(a[1]), x2: X(b[0]), y2: Y(b[1]),
       stroke: loadColour(l.load),
+      "stroke-width": 0.4 + 1.2 * Math.max(0, Math.min(1, l.load)),
     }, links);
     el("title", {}, line).textContent = `UAV ${l.from} → ${hopName(l.to)}: ${fmt(l.tasks_per_s)} tasks/s`;
   }

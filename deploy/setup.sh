@@ -18,7 +18,8 @@
 # imagenet-classes.tsv and imagenet-sample/; default ../shared/datasets next
 # to the repository), A2UAV_MODELS (space-separated, default "lite0"; add
 # "lite1 lite2" for the A²-TA model comparison), A2UAV_SKIP_APT=1,
-# A2UAV_SKIP_NS3=1 (no evaluation harness).
+# A2UAV_SKIP_NS3=1 (no evaluation harness), A2UAV_SKIP_BROWSER=1 (no
+# Chromium and Playwright: only the dashboard test needs them).
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -33,7 +34,9 @@ log() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 mkdir -p "$home"/{wheels,onnxruntime,models}
 
 if [ "${A2UAV_SKIP_APT:-0}" != 1 ] && command -v apt-get >/dev/null; then
-  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel chromium)
+  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel)
+  # The dashboard test's browser; a device that only runs the daemons can skip it.
+  [ "${A2UAV_SKIP_BROWSER:-0}" = 1 ] || pkgs+=(chromium)
   missing=()
   for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
   if [ ${#missing[@]} -gt 0 ]; then
@@ -67,7 +70,7 @@ fi
 
 # Playwright drives Debian's Chromium (no browser download) in the
 # dashboard test (tests/dashboard/check.py).
-"$home/venv/bin/python" -c "import playwright" 2>/dev/null || {
+[ "${A2UAV_SKIP_BROWSER:-0}" = 1 ] || "$home/venv/bin/python" -c "import playwright" 2>/dev/null || {
   log "installing playwright into the venv"
   "$home/venv/bin/pip" install -q --disable-pip-version-check "playwright>=1.40,<2"
 }

@@ -13,10 +13,11 @@ use a2uav_common::config::{ConfigError, load_toml};
 use a2uav_common::planning::labels::{LabelError, LabelMap};
 use ndarray::ArrayView4;
 use ort::session::Session;
+use ort::session::builder::SessionBuilder;
 use ort::value::TensorRef;
 use thiserror::Error;
 
-use crate::model::{ModelSpec, a2uav_home};
+use crate::model::{ModelSpec, Provider, a2uav_home};
 use crate::preprocess::{PreprocessError, jpeg_to_tensor};
 
 const ORT_LIB: &str = "libonnxruntime.so.1.32.0";
@@ -103,6 +104,73 @@ pub struct Classifier {
     labels: LabelMap,
     onnx: PathBuf,
     scratch: Vec<f32>,
+    providers: Providers,
+}
+
+/// The execution providers a session was given, in priority order, and
+/// the ones skipped with the reason.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Providers {
+    pub used: Vec<Provider>,
+    pub skipped: Vec<(Provider, String)>,
+}
+
+impl Providers {
+    pub fn iter(&self) -> impl Iterator<Item = &Provider> {
+        self.used.iter()
+    }
+}
+
+/// Registers the `wanted` providers in order, each one only if the loaded
+/// ONNX Runtime library has it and it registers; the others are skipped
+/// with a warning. ONNX Runtime runs whatever no provider takes on its CPU
+/// kernels, so the CPU provider closes the list even when it is not named.
+fn register_providers(
+    mut builder: SessionBuilder,
+    wanted: &[Provider],
+) -> (SessionBuilder, Providers) {
+    use ort::ep::{self, ExecutionProvider};
+    let mut out = Providers::default();
+    for &p in wanted {
+        let (available, dispatch) = match p {
+            Provider::Tensorrt => (
+                ep::TensorRT::is_available(),
+                ep::TensorRT::default().build(),
+            ),
+            Provider::Cuda => (ep::CUDA::is_available(), ep::CUDA::default().build()),
+            Provider::Openvino => (
+                ep::OpenVINO::is_available(),
+                ep::OpenVINO::default().build(),
+            ),
+            Provider::Xnnpack => (ep::XNNPACK::is_available(), ep::XNNPACK::default().build()),
+            Provider::Cpu => (ep::CPU::is_available(), ep::CPU::default().build()),
+        };
+        let why = match available {
+            Ok(true) => match builder.with_execution_providers([dispatch.error_on_failure()]) {
+                Ok(b) => {
+                    builder = b;
+                    out.used.push(p);
+                    continue;
+                }
+                Err(e) => {
+                    let why = format!("does not register: {e}");
+                    builder = e.recover();
+                    why
+                }
+            },
+            Ok(false) => format!(
+                "not in the ONNX Runtime library {}",
+                runtime_library().display()
+            ),
+            Err(e) => format!("cannot be queried: {e}"),
+        };
+        tracing::warn!(provider = p.name(), reason = %why, "execution provider skipped; trying the next");
+        out.skipped.push((p, why));
+    }
+    if !out.used.contains(&Provider::Cpu) {
+        out.used.push(Provider::Cpu);
+    }
+    (builder, out)
 }
 
 impl Classifier {
@@ -137,15 +205,18 @@ impl Classifier {
                 .with_intra_threads(intra_threads)
                 .map_err(|e| session_err(&e))?;
         }
+        let (mut builder, providers) = register_providers(builder, &spec.execution_providers);
         let session = builder
             .commit_from_file(&onnx)
             .map_err(|e| session_err(&e))?;
+        tracing::debug!(model = %onnx.display(), providers = ?providers.iter().map(|p| p.name()).collect::<Vec<_>>(), "model loaded");
         let this = Self {
             session,
             spec,
             labels,
             onnx,
             scratch: Vec::new(),
+            providers,
         };
         this.check_signature(spec_path)?;
         Ok(this)
@@ -197,6 +268,11 @@ impl Classifier {
             )));
         }
         Ok(())
+    }
+
+    /// The execution providers this session runs on, and those skipped.
+    pub fn providers(&self) -> &Providers {
+        &self.providers
     }
 
     pub fn spec(&self) -> &ModelSpec {

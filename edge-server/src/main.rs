@@ -168,13 +168,18 @@ fn main() -> ExitCode {
             Command::Validate { config, settings } => {
                 let cfg = serve_config(config.as_ref(), settings)?;
                 let clf = a2uav_edge::classifier::Classifier::load(&cfg.model, 1)?;
+                let used: Vec<&str> = clf.providers().iter().map(|p| p.name()).collect();
                 println!(
-                    "configuration OK: model {} ({} classes, input {}), Δ = {} ms",
+                    "configuration OK: model {} ({} classes, input {}) on {}, Δ = {} ms",
                     clf.spec().name,
                     clf.labels().len(),
                     clf.spec().input_size,
+                    used.join(" > "),
                     cfg.deadline_us / 1000
                 );
+                for (p, why) in &clf.providers().skipped {
+                    println!("  execution provider {} skipped: {why}", p.name());
+                }
                 Ok(())
             }
         }

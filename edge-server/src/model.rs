@@ -27,6 +27,45 @@ pub struct ModelSpec {
     pub resize_shorter: u32,
     pub mean: [f32; 3],
     pub std: [f32; 3],
+    /// ONNX Runtime execution providers to try, in order (default
+    /// `["cpu"]`): `tensorrt`, `cuda`, `openvino`, `xnnpack`, `cpu`. One the
+    /// loaded library lacks is skipped with a warning; the CPU provider is
+    /// always there behind the others.
+    #[serde(default = "cpu_only")]
+    pub execution_providers: Vec<Provider>,
+}
+
+/// An ONNX Runtime execution provider the edge can ask for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Provider {
+    /// NVIDIA TensorRT (JetPack's ONNX Runtime GPU library on a Jetson).
+    Tensorrt,
+    /// NVIDIA CUDA.
+    Cuda,
+    /// Intel OpenVINO.
+    Openvino,
+    /// XNNPACK (Arm and x86 CPUs).
+    Xnnpack,
+    /// ONNX Runtime's own CPU kernels.
+    Cpu,
+}
+
+impl Provider {
+    /// The name in the TOML.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Tensorrt => "tensorrt",
+            Self::Cuda => "cuda",
+            Self::Openvino => "openvino",
+            Self::Xnnpack => "xnnpack",
+            Self::Cpu => "cpu",
+        }
+    }
+}
+
+fn cpu_only() -> Vec<Provider> {
+    vec![Provider::Cpu]
 }
 
 impl Validate for ModelSpec {
@@ -51,6 +90,20 @@ impl Validate for ModelSpec {
         }
         if self.output.is_empty() {
             return Err(FieldError::new("output", "expected the ONNX output name"));
+        }
+        if self.execution_providers.is_empty() {
+            return Err(FieldError::new(
+                "execution_providers",
+                "expected at least one of \"tensorrt\", \"cuda\", \"openvino\", \"xnnpack\", \"cpu\"",
+            ));
+        }
+        for (i, p) in self.execution_providers.iter().enumerate() {
+            if self.execution_providers[..i].contains(p) {
+                return Err(FieldError::new(
+                    format!("execution_providers[{i}]"),
+                    format!("{:?} is listed twice", p.name()),
+                ));
+            }
         }
         Ok(())
     }

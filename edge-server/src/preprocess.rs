@@ -81,6 +81,7 @@ mod tests {
             resize_shorter: 4,
             mean: [127.0; 3],
             std: [128.0; 3],
+            execution_providers: vec![crate::model::Provider::Cpu],
         }
     }
 

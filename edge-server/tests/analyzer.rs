@@ -184,3 +184,88 @@ fn model_whose_input_disagrees_with_its_toml_is_refused_before_running() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The shipped model TOML with `execution_providers = LIST` in `dir`.
+fn with_providers(dir: &std::path::Path, name: &str, list: &str) -> PathBuf {
+    let shipped =
+        std::fs::read_to_string(repo().join("config/models/efficientnet-lite0.toml")).unwrap();
+    assert!(shipped.contains("\nexecution_providers = [\"cpu\"]\n"));
+    let text = shipped.replace(
+        "\nexecution_providers = [\"cpu\"]\n",
+        &format!("\nexecution_providers = {list}\n"),
+    );
+    let spec = dir.join(name);
+    std::fs::write(&spec, text).unwrap();
+    spec
+}
+
+#[test]
+fn an_unknown_or_repeated_execution_provider_is_refused_with_the_choices() {
+    let dir = std::env::temp_dir().join(format!("a2uav-model-ep-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = with_providers(&dir, "tpu.toml", r#"["cuda", "tpu"]"#);
+    let err = Classifier::load(&spec, 1).unwrap_err().to_string();
+    assert!(err.contains("tpu.toml"), "{err}");
+    assert!(
+        err.contains("unknown variant `tpu`, expected one of `tensorrt`, `cuda`, `openvino`, `xnnpack`, `cpu`"),
+        "{err}"
+    );
+    let spec = with_providers(&dir, "twice.toml", r#"["cuda", "cpu", "cuda"]"#);
+    let err = Classifier::load(&spec, 1).unwrap_err().to_string();
+    assert!(
+        err.contains("twice.toml")
+            && err.contains("`execution_providers[2]`: \"cuda\" is listed twice"),
+        "{err}"
+    );
+    let spec = with_providers(&dir, "none.toml", "[]");
+    let err = Classifier::load(&spec, 1).unwrap_err().to_string();
+    assert!(
+        err.contains("`execution_providers`: expected at least one of"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_provider_the_library_lacks_is_skipped_and_the_answers_do_not_change() {
+    // The CPU-only PyPI library of deploy/setup.sh has neither TensorRT nor CUDA.
+    let dir = std::env::temp_dir().join(format!("a2uav-model-fallback-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = with_providers(&dir, "gpu-first.toml", r#"["tensorrt", "cuda", "cpu"]"#);
+    let mut gpu_first = Classifier::load(&spec, 1).unwrap();
+    let p = gpu_first.providers().clone();
+    assert_eq!(p.used, vec![a2uav_edge::model::Provider::Cpu], "{p:?}");
+    let skipped: Vec<_> = p.skipped.iter().map(|(k, _)| *k).collect();
+    assert_eq!(
+        skipped,
+        vec![
+            a2uav_edge::model::Provider::Tensorrt,
+            a2uav_edge::model::Provider::Cuda
+        ]
+    );
+    assert!(
+        p.skipped[0]
+            .1
+            .starts_with("not in the ONNX Runtime library"),
+        "{p:?}"
+    );
+    let mut cpu = classifier();
+    assert_eq!(cpu.providers().used, vec![a2uav_edge::model::Provider::Cpu]);
+    assert!(cpu.providers().skipped.is_empty());
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dataset())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    paths.sort();
+    for p in paths.iter().step_by(100) {
+        let bytes = std::fs::read(p).unwrap();
+        let a = gpu_first
+            .classify_jpegs(&[&bytes])
+            .unwrap()
+            .remove(0)
+            .unwrap();
+        let b = cpu.classify_jpegs(&[&bytes]).unwrap().remove(0).unwrap();
+        assert_eq!(a.class, b.class, "{}", p.display());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

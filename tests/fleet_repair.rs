@@ -1065,6 +1065,14 @@ fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
         .arg(&shot)
         .output()
         .unwrap();
+    if out.status.code() == Some(2) && std::env::var("A2UAV_SKIP_BROWSER").as_deref() == Ok("1") {
+        eprintln!(
+            "skipping the browser part (A2UAV_SKIP_BROWSER=1): {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let _ = stop(f);
+        return;
+    }
     assert!(
         out.status.success(),
         "check.py: {}",

@@ -124,7 +124,14 @@ impl Providers {
 /// Registers the `wanted` providers in order, each one only if the loaded
 /// ONNX Runtime library has it and it registers; the others are skipped
 /// with a warning. ONNX Runtime runs whatever no provider takes on its CPU
-/// kernels, so the CPU provider closes the list even when it is not named.
+/// kernels, so `cpu` (last, [`ModelSpec`] checks) registers nothing: it
+/// keeps ONNX Runtime's own CPU defaults (registering ort's `CPU` would
+/// turn the CPU memory arena off). A provider that registers but fails
+/// when the session is built (no GPU, mismatched CUDA or TensorRT
+/// libraries) fails the load with ONNX Runtime's error.
+///
+/// TensorRT keeps its engines in `$A2UAV_HOME/tensorrt`, so a restart or a
+/// second worker does not rebuild them.
 fn register_providers(
     mut builder: SessionBuilder,
     wanted: &[Provider],
@@ -135,7 +142,10 @@ fn register_providers(
         let (available, dispatch) = match p {
             Provider::Tensorrt => (
                 ep::TensorRT::is_available(),
-                ep::TensorRT::default().build(),
+                ep::TensorRT::default()
+                    .with_engine_cache(true)
+                    .with_engine_cache_path(a2uav_home().join("tensorrt").display())
+                    .build(),
             ),
             Provider::Cuda => (ep::CUDA::is_available(), ep::CUDA::default().build()),
             Provider::Openvino => (
@@ -143,7 +153,10 @@ fn register_providers(
                 ep::OpenVINO::default().build(),
             ),
             Provider::Xnnpack => (ep::XNNPACK::is_available(), ep::XNNPACK::default().build()),
-            Provider::Cpu => (ep::CPU::is_available(), ep::CPU::default().build()),
+            Provider::Cpu => {
+                out.used.push(p);
+                break;
+            }
         };
         let why = match available {
             Ok(true) => match builder.with_execution_providers([dispatch.error_on_failure()]) {

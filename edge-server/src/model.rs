@@ -97,7 +97,14 @@ impl Validate for ModelSpec {
                 "expected at least one of \"tensorrt\", \"cuda\", \"openvino\", \"xnnpack\", \"cpu\"",
             ));
         }
+        let last = self.execution_providers.len() - 1;
         for (i, p) in self.execution_providers.iter().enumerate() {
+            if *p == Provider::Cpu && i != last {
+                return Err(FieldError::new(
+                    format!("execution_providers[{i}]"),
+                    "\"cpu\" must come last: ONNX Runtime's CPU kernels take whatever the providers before it do not",
+                ));
+            }
             if self.execution_providers[..i].contains(p) {
                 return Err(FieldError::new(
                     format!("execution_providers[{i}]"),

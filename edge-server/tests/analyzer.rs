@@ -210,11 +210,19 @@ fn an_unknown_or_repeated_execution_provider_is_refused_with_the_choices() {
         err.contains("unknown variant `tpu`, expected one of `tensorrt`, `cuda`, `openvino`, `xnnpack`, `cpu`"),
         "{err}"
     );
-    let spec = with_providers(&dir, "twice.toml", r#"["cuda", "cpu", "cuda"]"#);
+    let spec = with_providers(&dir, "twice.toml", r#"["cuda", "cuda", "cpu"]"#);
     let err = Classifier::load(&spec, 1).unwrap_err().to_string();
     assert!(
         err.contains("twice.toml")
-            && err.contains("`execution_providers[2]`: \"cuda\" is listed twice"),
+            && err.contains("`execution_providers[1]`: \"cuda\" is listed twice"),
+        "{err}"
+    );
+    // Whatever follows `cpu` would never get a node.
+    let spec = with_providers(&dir, "cpu-first.toml", r#"["cpu", "cuda"]"#);
+    let err = Classifier::load(&spec, 1).unwrap_err().to_string();
+    assert!(
+        err.contains("cpu-first.toml")
+            && err.contains("`execution_providers[0]`: \"cpu\" must come last"),
         "{err}"
     );
     let spec = with_providers(&dir, "none.toml", "[]");
@@ -266,6 +274,42 @@ fn a_provider_the_library_lacks_is_skipped_and_the_answers_do_not_change() {
             .unwrap();
         let b = cpu.classify_jpegs(&[&bytes]).unwrap().remove(0).unwrap();
         assert_eq!(a.class, b.class, "{}", p.display());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn validate_says_which_providers_run_and_which_were_skipped() {
+    let dir = std::env::temp_dir().join(format!("a2uav-model-validate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = with_providers(&dir, "gpu-first.toml", r#"["tensorrt", "cuda", "cpu"]"#);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_a2uav-edge"))
+        .args(["validate", "--deadline-ms", "500", "--model"])
+        .arg(&spec)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stdout}{stderr}");
+    assert!(
+        stdout.contains("(1000 classes, input 224) on cpu, Δ = 500 ms"),
+        "{stdout}"
+    );
+    for p in ["tensorrt", "cuda"] {
+        assert!(
+            stdout.contains(&format!(
+                "execution provider {p} skipped: not in the ONNX Runtime library"
+            )),
+            "{stdout}"
+        );
+        assert!(
+            stderr.contains(&format!(
+                "execution provider skipped; trying the next provider=\"{p}\""
+            )),
+            "{stderr}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

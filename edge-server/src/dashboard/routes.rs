@@ -315,6 +315,14 @@ mod tests {
         String::from_utf8_lossy(&out).into_owned()
     }
 
+    /// One read of an open stream; a stream that stalls fails the test.
+    async fn read(s: &mut tokio::net::TcpStream, buf: &mut [u8]) -> usize {
+        tokio::time::timeout(Duration::from_secs(10), s.read(buf))
+            .await
+            .expect("the stream stalled")
+            .unwrap()
+    }
+
     fn post(auth: Option<&str>, len: usize) -> String {
         let auth = auth.map_or(String::new(), |a| format!("Authorization: Bearer {a}\r\n"));
         format!(
@@ -368,7 +376,7 @@ mod tests {
         let mut buf = vec![0u8; 4096];
         let mut seen = String::new();
         while !seen.contains("data: {\"n\":1}") {
-            let n = s.read(&mut buf).await.unwrap();
+            let n = read(&mut s, &mut buf).await;
             assert!(n > 0, "{seen}");
             seen += &String::from_utf8_lossy(&buf[..n]);
         }
@@ -379,13 +387,13 @@ mod tests {
         // … and the open one gets the next document, then ends with its sender.
         tx.send_replace(Arc::from("{\"n\":2}"));
         while !seen.contains("data: {\"n\":2}") {
-            let n = s.read(&mut buf).await.unwrap();
+            let n = read(&mut s, &mut buf).await;
             assert!(n > 0, "{seen}");
             seen += &String::from_utf8_lossy(&buf[..n]);
         }
         drop(tx);
         loop {
-            let n = s.read(&mut buf).await.unwrap();
+            let n = read(&mut s, &mut buf).await;
             if n == 0 {
                 break;
             }

@@ -36,11 +36,14 @@ pub fn validate_addr(addr: Option<&str>) -> Result<(), crate::config::FieldError
     }
 }
 
-/// Binds `addr`; an error names the address.
-pub async fn bind(addr: &str) -> Result<TcpListener, String> {
-    TcpListener::bind(addr)
-        .await
-        .map_err(|e| format!("cannot listen for HTTP on {addr}: {e}"))
+/// Binds `addr`; returns the listener and the address it is bound to (the
+/// port filled in when `addr` asked for port 0).
+pub async fn bind(addr: &str) -> std::io::Result<(TcpListener, String)> {
+    let listener = TcpListener::bind(addr).await?;
+    let at = listener
+        .local_addr()
+        .map_or_else(|_| addr.to_string(), |a| a.to_string());
+    Ok((listener, at))
 }
 
 /// The routes: `/metrics` only.
@@ -119,8 +122,9 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 1)]
     async fn serves_metrics_and_refuses_the_rest() {
-        let listener = bind("127.0.0.1:0").await.unwrap();
+        let (listener, at) = bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
+        assert_eq!(at, addr.to_string());
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let n = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let counter = n.clone();

@@ -415,21 +415,7 @@ impl View {
         };
         let diff = |a: &BTreeMap<u32, Counts>, b: &BTreeMap<u32, Counts>| {
             a.iter()
-                .map(|(k, n)| {
-                    let o = b.get(k).cloned().unwrap_or_default();
-                    (
-                        *k,
-                        Counts {
-                            delivered: n.delivered.saturating_sub(o.delivered),
-                            accomplished: n.accomplished.saturating_sub(o.accomplished),
-                            expired: n.expired.saturating_sub(o.expired),
-                            misclassified: n.misclassified.saturating_sub(o.misclassified),
-                            undecodable: n.undecodable.saturating_sub(o.undecodable),
-                            labelled: n.labelled.saturating_sub(o.labelled),
-                            correct: n.correct.saturating_sub(o.correct),
-                        },
-                    )
-                })
+                .map(|(k, n)| (*k, n.since(&b.get(k).cloned().unwrap_or_default())))
                 .collect::<BTreeMap<_, _>>()
         };
         let seen = |s: &Sequence| s.received + s.missing;
@@ -442,11 +428,7 @@ impl View {
                 (*k, seen(s).checked_sub(before).unwrap_or(seen(s)))
             })
             .collect();
-        let mut arrival = Buckets::default();
-        for (i, c) in arrival.counts.iter_mut().enumerate() {
-            *c = new.arrival.counts[i].saturating_sub(old.arrival.counts[i]);
-        }
-        arrival.count = new.arrival.count.saturating_sub(old.arrival.count);
+        let arrival = new.arrival.since(&old.arrival);
         Window {
             span,
             per_target: diff(&new.per_target, &old.per_target),

@@ -73,6 +73,20 @@ impl Counts {
         }
     }
 
+    /// What was counted after `earlier` (an older snapshot of the same
+    /// slice); 0 where a counter went backwards.
+    pub fn since(&self, earlier: &Counts) -> Counts {
+        Counts {
+            delivered: self.delivered.saturating_sub(earlier.delivered),
+            accomplished: self.accomplished.saturating_sub(earlier.accomplished),
+            expired: self.expired.saturating_sub(earlier.expired),
+            misclassified: self.misclassified.saturating_sub(earlier.misclassified),
+            undecodable: self.undecodable.saturating_sub(earlier.undecodable),
+            labelled: self.labelled.saturating_sub(earlier.labelled),
+            correct: self.correct.saturating_sub(earlier.correct),
+        }
+    }
+
     /// Top-1 accuracy over labelled tasks, on time or not.
     pub fn accuracy(&self) -> Option<f64> {
         (self.labelled > 0).then(|| self.correct as f64 / self.labelled as f64)
@@ -125,6 +139,21 @@ pub struct Buckets {
 }
 
 impl Buckets {
+    /// The observations made after `earlier` (an older snapshot).
+    pub fn since(&self, earlier: &Buckets) -> Buckets {
+        let mut out = Buckets::default();
+        for (c, (n, o)) in out
+            .counts
+            .iter_mut()
+            .zip(self.counts.iter().zip(&earlier.counts))
+        {
+            *c = n.saturating_sub(*o);
+        }
+        out.sum_us = self.sum_us.saturating_sub(earlier.sum_us);
+        out.count = self.count.saturating_sub(earlier.count);
+        out
+    }
+
     fn observe(&mut self, us: u64) {
         let s = us as f64 / 1e6;
         let i = LATENCY_BUCKETS_S

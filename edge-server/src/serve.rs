@@ -333,15 +333,13 @@ async fn metrics_listener(
     cfg: &ServeConfig,
     shared: &crate::config::Shared,
 ) -> Result<MetricsServer, ServeError> {
-    let listener = a2uav_common::http::bind(addr)
-        .await
-        .map_err(|e| ServeError::Bind {
-            addr: addr.to_string(),
-            source: std::io::Error::other(e),
-        })?;
-    let at = listener
-        .local_addr()
-        .map_or_else(|_| addr.to_string(), |a| a.to_string());
+    let (listener, at) =
+        a2uav_common::http::bind(addr)
+            .await
+            .map_err(|source| ServeError::Bind {
+                addr: addr.to_string(),
+                source,
+            })?;
     // A weak sender: the page must not keep the queue open at shutdown.
     let (acc, queue, workers) = (accounting.clone(), jobs.downgrade(), cfg.workers as u64);
     let capacity = jobs.max_capacity() as u64;

@@ -364,15 +364,12 @@ async fn metrics_listener(
     queue: &mpsc::Sender<crate::uplink::QueuedTask>,
     watching: watch::Receiver<Option<Watching>>,
 ) -> Result<MetricsServer, RunError> {
-    let listener = a2uav_common::http::bind(addr)
+    let (listener, at) = a2uav_common::http::bind(addr)
         .await
-        .map_err(|e| RunError::Bind {
+        .map_err(|source| RunError::Bind {
             addr: addr.to_string(),
-            source: std::io::Error::other(e),
+            source,
         })?;
-    let at = listener
-        .local_addr()
-        .map_or_else(|_| addr.to_string(), |a| a.to_string());
     // A weak sender: the page must not keep the uplink queue open.
     let (stats, queue, uav) = (stats.clone(), queue.downgrade(), cfg.entry.id);
     let capacity = cfg.queue as u64;

@@ -59,6 +59,8 @@ async fn start_relay(upstream: String) -> String {
         deadline_us: 60_000_000,
         flush: Duration::from_secs(1),
         tls: None,
+        queue: 64,
+        hopeless_drop: true,
     };
     // The next hop never changes here; a dropped sender means "keep it".
     let (_, up_rx) = watch::channel(Upstream {

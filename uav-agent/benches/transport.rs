@@ -158,6 +158,8 @@ fn uplink_to(kind: Kind, me: u32, to: SocketAddr, hop: NextHop) -> mpsc::Sender<
         deadline_us: 60_000_000,
         flush: Duration::from_secs(1),
         tls: (kind == Kind::Tls).then(|| tcp_tls(Identity::Uav(me))),
+        queue: 1024,
+        hopeless_drop: true,
     };
     let stats = StatsHandle::default();
     match kind {

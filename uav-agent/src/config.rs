@@ -53,6 +53,10 @@ pub struct AgentSettings {
     /// Capacity of the upstream queue, in tasks (default 64).
     #[arg(long)]
     pub queue: Option<usize>,
+    /// Drop a task whose remaining slack is below the time the uplink's
+    /// hop is measured to need for it, instead of sending it (default true).
+    #[arg(long, value_name = "true|false")]
+    pub hopeless_drop: Option<bool>,
     /// Largest task payload accepted from a child, in bytes (default 4 MiB).
     #[arg(long)]
     pub max_payload: Option<usize>,
@@ -201,6 +205,7 @@ impl AgentSettings {
             tasks: self.tasks.or(file.tasks),
             seed: self.seed.or(file.seed),
             queue: self.queue.or(file.queue),
+            hopeless_drop: self.hopeless_drop.or(file.hopeless_drop),
             max_payload: self.max_payload.or(file.max_payload),
             flush_timeout_ms: self.flush_timeout_ms.or(file.flush_timeout_ms),
             upstream: self.upstream.or(file.upstream),
@@ -244,6 +249,8 @@ pub struct AgentConfig {
     pub tasks: Option<u64>,
     pub seed: u64,
     pub queue: usize,
+    /// The uplink drops hopeless tasks ([`crate::uplink_policy`]).
+    pub hopeless_drop: bool,
     pub limits: Limits,
     pub flush: Duration,
     pub deadline_us: u64,
@@ -372,6 +379,7 @@ impl AgentConfig {
             tasks: s.tasks,
             seed: s.seed.unwrap_or(u64::from(id)),
             queue: s.queue.unwrap_or(64),
+            hopeless_drop: s.hopeless_drop.unwrap_or(true),
             limits: Limits {
                 max_payload: s.max_payload.unwrap_or(4 << 20),
                 ..Limits::default()

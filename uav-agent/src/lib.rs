@@ -21,4 +21,5 @@ pub mod source;
 pub mod stats;
 pub mod uav_controller;
 pub mod uplink;
+pub mod uplink_policy;
 pub mod uplink_quic;

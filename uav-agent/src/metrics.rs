@@ -51,6 +51,7 @@ pub fn reason_label(r: DropReason) -> &'static str {
         DropReason::Refused => "refused",
         DropReason::Shutdown => "shutdown",
         DropReason::EncodeFailed => "encode_failed",
+        DropReason::Hopeless => "hopeless",
     }
 }
 
@@ -147,6 +148,32 @@ impl Collector for Snapshot {
             ),
             self.live.queue_capacity,
         )?;
+        // The uplink's measurements (no sample while nothing was sent in
+        // the meter's window).
+        let link = &s.link;
+        for (name, help, v) in [
+            (
+                "a2uav_agent_uplink_goodput_bytes_per_second",
+                "Bytes the next hop carried per second of busy time, over the last 2 s",
+                link.goodput_bytes_per_s,
+            ),
+            (
+                "a2uav_agent_uplink_queueing_delay_seconds",
+                "Mean time a task waited at this UAV before its send began, over the last 2 s",
+                link.queueing_delay_ms.map(|ms| ms / 1e3),
+            ),
+            (
+                "a2uav_agent_uplink_send_seconds",
+                "Mean time from the start of a task's send to its end, over the last 2 s",
+                link.send_ms.map(|ms| ms / 1e3),
+            ),
+        ] {
+            let mut fam = enc.encode_descriptor(name, help, None, g)?;
+            if let Some(v) = v {
+                let labels = [("uav", self.uav.as_str())];
+                ConstGauge::new(v).encode(fam.encode_family(&labels)?)?;
+            }
+        }
         let mut fam = enc.encode_descriptor(
             "a2uav_agent_level",
             "Compression level this UAV encodes its target's frames at (1 best .. 100)",
@@ -177,6 +204,8 @@ mod tests {
             ..AgentStats::default()
         };
         s.dropped.insert(DropReason::Expired, 2);
+        s.link.goodput_bytes_per_s = Some(1.5e6);
+        s.link.queueing_delay_ms = Some(20.0);
         let page = render(
             &s,
             3,
@@ -195,6 +224,8 @@ mod tests {
             "a2uav_agent_reconnects_total{uav=\"3\"} 1",
             "a2uav_agent_queue_depth{uav=\"3\"} 5",
             "a2uav_agent_level{uav=\"3\",target=\"2\"} 40",
+            "a2uav_agent_uplink_goodput_bytes_per_second{uav=\"3\"} 1500000.0",
+            "a2uav_agent_uplink_queueing_delay_seconds{uav=\"3\"} 0.02",
         ] {
             assert!(
                 page.lines().any(|l| l == line),
@@ -204,6 +235,11 @@ mod tests {
         // A relay watches nothing: the level family has no sample.
         let relay = render(&s, 3, Live::default());
         assert!(!relay.contains("a2uav_agent_level{"), "{relay}");
+        // Nothing measured: the family is declared, without a sample.
+        assert!(
+            !relay.contains("a2uav_agent_uplink_send_seconds{"),
+            "{relay}"
+        );
     }
 
     #[test]
@@ -214,6 +250,7 @@ mod tests {
             DropReason::Refused,
             DropReason::Shutdown,
             DropReason::EncodeFailed,
+            DropReason::Hopeless,
         ] {
             assert_eq!(
                 serde_json::to_value(r).unwrap(),

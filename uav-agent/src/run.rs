@@ -196,12 +196,14 @@ pub async fn run(
         hop: cfg.upstream_hop,
     });
     let stats = StatsHandle::default();
-    let (tx, rx) = mpsc::channel(cfg.queue);
+    let (tx, rx) = mpsc::channel(uplink::HANDOFF);
     let (stop_tx, stop_rx) = watch::channel(false);
     let ucfg = UplinkConfig {
         deadline_us: cfg.deadline_us,
         flush: cfg.flush,
         tls: cfg.tcp_tls.clone(),
+        queue: cfg.queue,
+        hopeless_drop: cfg.hopeless_drop,
     };
     let uplink = match (cfg.transport, &cfg.tls) {
         (Transport::Quic, Some(tls)) => tokio::spawn(uplink_quic::run(
@@ -372,17 +374,19 @@ async fn metrics_listener(
         })?;
     // A weak sender: the page must not keep the uplink queue open.
     let (stats, queue, uav) = (stats.clone(), queue.downgrade(), cfg.entry.id);
-    let capacity = cfg.queue as u64;
+    let capacity = (cfg.queue + uplink::HANDOFF) as u64;
     let render: a2uav_common::http::Render = Arc::new(move || {
-        let depth = queue
-            .upgrade()
-            .map_or(0, |tx| (tx.max_capacity() - tx.capacity()) as u64);
+        let snapshot = stats.snapshot();
+        let depth = snapshot.link.queued
+            + queue
+                .upgrade()
+                .map_or(0, |tx| (tx.max_capacity() - tx.capacity()) as u64);
         let watching = watching
             .borrow()
             .as_ref()
             .map(|w| (w.target_id, w.level.get()));
         crate::metrics::render(
-            &stats.snapshot(),
+            &snapshot,
             uav,
             crate::metrics::Live {
                 queue_depth: depth,

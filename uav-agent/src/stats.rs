@@ -29,9 +29,12 @@ pub enum DropReason {
     Shutdown,
     /// The JPEG encoder failed on the frame.
     EncodeFailed,
+    /// Its remaining slack was below the time this hop is measured to
+    /// need for its bytes ([`crate::uplink_policy`]): not sent.
+    Hopeless,
 }
 
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct AgentStats {
     /// Tasks created by this UAV's own source.
     pub generated: u64,
@@ -44,6 +47,10 @@ pub struct AgentStats {
     /// Connections from children closed because they sent a bad frame.
     pub bad_child_connections: u64,
     pub reconnects: u64,
+    /// What the uplink's hop carries and what waits for it (updated at
+    /// every send and drop).
+    #[serde(default)]
+    pub link: crate::uplink_policy::LinkStats,
     /// The same tasks by origin UAV: where each origin's tasks went from
     /// here. With the edge's per-UAV counts this attributes a task that
     /// never arrived to the UAV it died in (`a2uav_agent::stats::lost_in`).

@@ -3,9 +3,13 @@
 //!
 //! The queue is the only buffer between the sources (own camera, children)
 //! and the radio. It is bounded, so a slow link pushes back on producers
-//! instead of growing memory; a task whose deadline Δ has passed by the
-//! time it reaches the head is dropped and counted, because sending it
-//! would only spend bandwidth other tasks could still use.
+//! instead of growing memory. Which task goes next, and which are dropped
+//! instead of sent (expired, or hopeless at the hop's measured rate), is
+//! the sans-IO [`crate::uplink_policy`] shared with the QUIC uplink: a
+//! task sent after its deadline would only spend bandwidth other tasks
+//! could still use. The socket's unsent bytes are bounded
+//! ([`NOTSENT_LOWAT`]) so that the kernel's buffer does not become a
+//! second, unordered queue.
 //!
 //! With `[tcp] tls = true` the connection is TLS 1.3 with the fleet CA
 //! ([`a2uav_common::wire::tls`]), and the next hop must present the
@@ -24,6 +28,7 @@ use tokio::time::{Instant, sleep_until, timeout};
 use tracing::{debug, info, warn};
 
 use crate::stats::{DropReason, StatsHandle};
+use crate::uplink_policy::{Next, UplinkPolicy};
 use a2uav_common::clock::now_us;
 
 /// A frame waiting to go upstream.
@@ -82,26 +87,47 @@ pub struct UplinkConfig {
     pub flush: Duration,
     /// TLS on the TCP connection; `None`: plain TCP.
     pub tls: Option<TcpTls>,
+    /// Tasks the policy holds (the agent's `queue`).
+    pub queue: usize,
+    /// Drop tasks the hop cannot carry in time ([`crate::uplink_policy`]).
+    pub hopeless_drop: bool,
 }
 
 /// The connection to the next hop, plain or TLS.
 type Conn = Box<dyn AsyncWrite + Unpin + Send>;
 
+/// Unsent bytes the kernel may hold for the connection. Without a bound
+/// the send buffer (autotuned to megabytes) would be a FIFO of seconds at
+/// a cut link's rate, beyond the reach of deadline ordering and of the
+/// rate measurement; with it a write completes when the kernel is nearly
+/// done with the bytes before it.
+pub const NOTSENT_LOWAT: u32 = 16 * 1024;
+
 /// Connects to `target` (and, with TLS, authenticates it as `hop`).
 async fn connect(target: &str, hop: NextHop, tls: Option<&TcpTls>) -> std::io::Result<Conn> {
     let s = TcpStream::connect(target).await?;
     let _ = s.set_nodelay(true);
+    if let Err(e) = socket2::SockRef::from(&s).set_tcp_notsent_lowat(NOTSENT_LOWAT) {
+        debug!(error = %e, "TCP_NOTSENT_LOWAT not set");
+    }
     Ok(match tls {
         None => Box::new(s),
         Some(t) => Box::new(t.connect(s, Identity::from(hop)).await?),
     })
 }
 
+/// Tasks the channel in front of the uplink holds while the policy is
+/// full: the bound on what waits at this UAV is `queue` + this.
+pub const HANDOFF: usize = 8;
+
 /// Sends queued frames to `upstream` (`host:port` of the next hop's task
 /// listener; a new value, from a new plan, moves the link to the new
 /// parent) until the queue closes (every producer gone) or, once `stop` is
 /// raised, the flush time runs out. Whatever is still queued then is
 /// counted as dropped for shutdown.
+///
+/// What to send next, and what to drop, is the [`UplinkPolicy`]'s call;
+/// tasks keep moving from the channel into it while a write is under way.
 pub async fn run(
     cfg: UplinkConfig,
     mut upstream: watch::Receiver<Upstream>,
@@ -109,6 +135,7 @@ pub async fn run(
     mut stop: watch::Receiver<bool>,
     stats: StatsHandle,
 ) {
+    let mut policy = UplinkPolicy::new(cfg.deadline_us, cfg.queue, cfg.hopeless_drop);
     let mut conn: Option<Conn> = None;
     let Upstream {
         addr: mut target,
@@ -118,15 +145,31 @@ pub async fn run(
     // Far future until shutdown starts.
     let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
     let mut stopping = false;
+    let mut open = true;
     'tasks: loop {
-        let task = tokio::select! {
-            t = rx.recv() => match t { Some(t) => t, None => break 'tasks },
-            _ = stop.changed(), if !stopping => {
-                stopping = true;
-                hard_stop = Instant::now() + cfg.flush;
+        intake(&mut rx, &mut policy, &mut open);
+        let task = match policy.next(now_us()) {
+            Next::Send(t) => t,
+            Next::Drop(t, reason) => {
+                stats.drop_task(reason, Some(t.origin));
+                publish(&stats, &mut policy);
                 continue;
             }
-            () = sleep_until(hard_stop) => break 'tasks,
+            Next::Idle if !open => break 'tasks,
+            Next::Idle => {
+                tokio::select! {
+                    t = rx.recv() => match t {
+                        Some(t) => policy.push(t, now_us()),
+                        None => open = false,
+                    },
+                    _ = stop.changed(), if !stopping => {
+                        stopping = true;
+                        hard_stop = Instant::now() + cfg.flush;
+                    }
+                    () = sleep_until(hard_stop) => break 'tasks,
+                }
+                continue;
+            }
         };
         if upstream.has_changed().unwrap_or(false) {
             let next = upstream.borrow_and_update().clone();
@@ -169,6 +212,9 @@ pub async fn run(
                             stats.drop_task(DropReason::Shutdown, Some(task.origin));
                             break 'tasks;
                         }
+                        while let Some(t) = policy.pop_expired(now_us()) {
+                            stats.drop_task(DropReason::Expired, Some(t.origin));
+                        }
                         tokio::time::sleep(d).await;
                         continue;
                     }
@@ -181,18 +227,28 @@ pub async fn run(
             let Some(stream) = conn.as_mut() else {
                 continue;
             };
+            let start_us = now_us();
             // TLS may hold the record's tail until flushed.
             let send = async {
                 stream.write_all(&task.frame).await?;
                 stream.flush().await
             };
-            let wrote = tokio::select! {
-                r = send => Some(r),
-                () = sleep_until(hard_stop) => None,
+            tokio::pin!(send);
+            let wrote = loop {
+                tokio::select! {
+                    r = &mut send => break Some(r),
+                    t = rx.recv(), if open && policy.has_room() => match t {
+                        Some(t) => policy.push(t, now_us()),
+                        None => open = false,
+                    },
+                    () = sleep_until(hard_stop) => break None,
+                }
             };
             match wrote {
                 Some(Ok(())) => {
+                    policy.sent(task.frame.len(), start_us, now_us());
                     stats.sent_task(task.origin, hop, task.frame.len());
+                    publish(&stats, &mut policy);
                     continue 'tasks;
                 }
                 Some(Err(e)) => {
@@ -207,13 +263,39 @@ pub async fn run(
             }
         }
     }
+    for t in policy.drain() {
+        stats.drop_task(DropReason::Shutdown, Some(t.origin));
+    }
     rx.close();
     while let Ok(t) = rx.try_recv() {
         stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
+    publish(&stats, &mut policy);
     if let Some(mut s) = conn {
         let _ = timeout(Duration::from_millis(500), s.shutdown()).await;
     }
+}
+
+/// Moves whatever the channel holds into the policy, as far as it has
+/// room; `open` turns false when every producer is gone.
+pub(crate) fn intake(
+    rx: &mut mpsc::Receiver<QueuedTask>,
+    policy: &mut UplinkPolicy,
+    open: &mut bool,
+) {
+    while *open && policy.has_room() {
+        match rx.try_recv() {
+            Ok(t) => policy.push(t, now_us()),
+            Err(mpsc::error::TryRecvError::Empty) => return,
+            Err(mpsc::error::TryRecvError::Disconnected) => *open = false,
+        }
+    }
+}
+
+/// Puts the link's measurements into the stats.
+pub(crate) fn publish(stats: &StatsHandle, policy: &mut UplinkPolicy) {
+    let link = policy.link(now_us());
+    stats.update(|s| s.link = link);
 }
 
 #[cfg(test)]

@@ -1,8 +1,8 @@
 //! The uplink over QUIC: one connection to the next hop, one
 //! unidirectional stream per task.
 //!
-//! Same queue and the same accounting as the TCP uplink ([`crate::uplink`]),
-//! but a task is no longer stuck behind the one before it: each stream is
+//! Same policy ([`crate::uplink_policy`]) and the same accounting as the
+//! TCP uplink ([`crate::uplink`]), but a task is no longer stuck behind the one before it: each stream is
 //! independent, streams are prioritised by deadline (earliest first), and a
 //! stream still unacknowledged when its task's deadline passes is reset, so
 //! its bytes stop competing with tasks that can still make it. Those count
@@ -14,7 +14,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use a2uav_common::clock::now_us;
-use a2uav_common::planning::deadline::on_time;
 use a2uav_common::planning::vocabulary::NextHop;
 use a2uav_common::wire::pki::{FleetTls, Identity};
 use a2uav_common::wire::quic::{RESET_EXPIRED, STOP_REFUSED};
@@ -24,7 +23,8 @@ use tokio::time::{Instant, sleep, sleep_until, timeout};
 use tracing::{debug, info, warn};
 
 use crate::stats::{DropReason, StatsHandle};
-use crate::uplink::{Backoff, QueuedTask, UplinkConfig, Upstream};
+use crate::uplink::{Backoff, QueuedTask, UplinkConfig, Upstream, intake, publish};
+use crate::uplink_policy::{Next, UplinkPolicy};
 
 /// Streams in flight at once (the connection allows 256).
 const IN_FLIGHT: usize = 128;
@@ -34,7 +34,9 @@ async fn resolve(addr: &str) -> Option<SocketAddr> {
 }
 
 enum Outcome {
-    Delivered(usize),
+    /// The peer acknowledged the whole stream: bytes, and the µs the
+    /// send began and ended (for the link meter).
+    Delivered(usize, u64, u64),
     Expired,
     /// The next hop stopped the stream with `STOP_REFUSED` (over its limits).
     Refused,
@@ -61,6 +63,7 @@ async fn send_one(
         .clamp(0, i64::from(i32::MAX)) as i32;
     let _ = stream.set_priority(prio);
     let len = task.frame.len();
+    let start_us = now_us();
     let mut hard_stop = hard_stop;
     // Err(Some(code)): the next hop stopped the stream with `code`.
     let delivered = async {
@@ -78,7 +81,7 @@ async fn send_one(
     };
     tokio::select! {
         r = delivered => match r {
-            Ok(()) => Outcome::Delivered(len),
+            Ok(()) => Outcome::Delivered(len, start_us, now_us()),
             Err(Some(code)) if code == STOP_REFUSED.into() => Outcome::Refused,
             Err(_) if conn.close_reason().is_some() => Outcome::Retry(task),
             Err(_) => Outcome::Expired,
@@ -95,7 +98,9 @@ async fn send_one(
 }
 
 /// Sends queued frames over QUIC until the queue closes or, after `stop`,
-/// the flush time runs out (see [`crate::uplink::run`]).
+/// the flush time runs out (see [`crate::uplink::run`]). Tasks move from
+/// the channel into the [`UplinkPolicy`], which picks the next one
+/// whenever a stream slot is free (and drops the expired and hopeless).
 pub async fn run(
     cfg: UplinkConfig,
     tls: FleetTls,
@@ -121,45 +126,58 @@ pub async fn run(
     };
     endpoint.set_default_client_config(client);
     let base_us = now_us();
+    let mut policy = UplinkPolicy::new(cfg.deadline_us, cfg.queue, cfg.hopeless_drop);
     let mut target = upstream.borrow_and_update().clone();
     let mut conn: Option<quinn::Connection> = None;
     let mut backoff = Backoff::new();
-    let (retry_tx, mut retry_rx) = mpsc::unbounded_channel::<QueuedTask>();
     let (kill_tx, kill_rx) = watch::channel(false);
     let slots = Arc::new(Semaphore::new(IN_FLIGHT));
     // Each stream's origin UAV and next hop, with its outcome.
     let mut streams: JoinSet<(u32, NextHop, Outcome)> = JoinSet::new();
     let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
     let mut stopping = false;
-    let mut queue_open = true;
+    let mut open = true;
 
-    let account = |r: Result<(u32, NextHop, Outcome), tokio::task::JoinError>| match r {
-        Ok((o, hop, Outcome::Delivered(n))) => stats.sent_task(o, hop, n),
-        Ok((o, _, Outcome::Expired)) => stats.drop_task(DropReason::ExpiredInFlight, Some(o)),
-        Ok((o, _, Outcome::Refused)) => stats.drop_task(DropReason::Refused, Some(o)),
-        Ok((_, _, Outcome::Retry(t))) => {
-            let _ = retry_tx.send(t);
+    let account = |policy: &mut UplinkPolicy,
+                   r: Result<(u32, NextHop, Outcome), tokio::task::JoinError>| {
+        match r {
+            Ok((o, hop, Outcome::Delivered(n, start, end))) => {
+                policy.sent(n, start, end);
+                stats.sent_task(o, hop, n);
+            }
+            Ok((o, _, Outcome::Expired)) => stats.drop_task(DropReason::ExpiredInFlight, Some(o)),
+            Ok((o, _, Outcome::Refused)) => stats.drop_task(DropReason::Refused, Some(o)),
+            // Back into the queue, for the next connection.
+            Ok((_, _, Outcome::Retry(t))) => policy.push(t, now_us()),
+            Ok((o, _, Outcome::Shutdown)) => stats.drop_task(DropReason::Shutdown, Some(o)),
+            // A stream task that panicked: its origin went with it.
+            Err(_) => stats.drop_task(DropReason::Shutdown, None),
         }
-        Ok((o, _, Outcome::Shutdown)) => stats.drop_task(DropReason::Shutdown, Some(o)),
-        // A stream task that panicked: its origin went with it.
-        Err(_) => stats.drop_task(DropReason::Shutdown, None),
+        publish(&stats, policy);
     };
     loop {
         while let Some(r) = streams.try_join_next() {
-            account(r);
+            account(&mut policy, r);
         }
-        if !queue_open && streams.is_empty() && retry_rx.is_empty() {
+        intake(&mut rx, &mut policy, &mut open);
+        if !open && streams.is_empty() && policy.is_empty() {
             break;
         }
-        let task = tokio::select! {
+        let permit = tokio::select! {
             biased;
-            Some(t) = retry_rx.recv() => t,
-            t = rx.recv(), if queue_open => match t {
-                Some(t) => t,
-                None => { queue_open = false; continue; }
-            },
             Some(r) = streams.join_next(), if !streams.is_empty() => {
-                account(r);
+                account(&mut policy, r);
+                continue;
+            }
+            p = slots.clone().acquire_owned(), if !policy.is_empty() => match p {
+                Ok(p) => p,
+                Err(_) => break,
+            },
+            t = rx.recv(), if open && policy.has_room() => {
+                match t {
+                    Some(t) => policy.push(t, now_us()),
+                    None => open = false,
+                }
                 continue;
             }
             _ = stop.changed(), if !stopping => {
@@ -179,10 +197,6 @@ pub async fn run(
                 backoff.reset();
                 target = next;
             }
-        }
-        if !on_time(task.created_us, now_us(), cfg.deadline_us) {
-            stats.drop_task(DropReason::Expired, Some(task.origin));
-            continue;
         }
         if conn.as_ref().is_some_and(|c| c.close_reason().is_some()) {
             warn!(upstream = %target.addr, "lost the QUIC next hop; reconnecting");
@@ -214,18 +228,30 @@ pub async fn run(
                     let d = backoff.next_delay();
                     debug!(upstream = %target.addr, retry_in = ?d, "next hop unreachable over QUIC");
                     if Instant::now() + d >= hard_stop {
-                        stats.drop_task(DropReason::Shutdown, Some(task.origin));
                         break;
                     }
-                    let _ = retry_tx.send(task);
+                    // The queue keeps its tasks, less those that die meanwhile.
+                    while let Some(t) = policy.pop_expired(now_us()) {
+                        stats.drop_task(DropReason::Expired, Some(t.origin));
+                    }
+                    publish(&stats, &mut policy);
                     sleep(d).await;
                     continue;
                 }
             }
         }
-        let Some(c) = conn.clone() else { continue };
-        let Ok(permit) = slots.clone().acquire_owned().await else {
-            break;
+        let task = match policy.next(now_us()) {
+            Next::Send(t) => t,
+            Next::Drop(t, reason) => {
+                stats.drop_task(reason, Some(t.origin));
+                publish(&stats, &mut policy);
+                continue;
+            }
+            Next::Idle => continue,
+        };
+        let Some(c) = conn.clone() else {
+            policy.push(task, now_us());
+            continue;
         };
         let (deadline_us, kill) = (cfg.deadline_us, kill_rx.clone());
         let (origin, hop) = (task.origin, target.hop);
@@ -239,15 +265,16 @@ pub async fn run(
     // (a stream that wants a retry now has nowhere to go: shutdown).
     let _ = kill_tx.send(true);
     while let Some(r) = streams.join_next().await {
-        account(r);
+        account(&mut policy, r);
     }
-    while let Ok(t) = retry_rx.try_recv() {
+    for t in policy.drain() {
         stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
     rx.close();
     while let Ok(t) = rx.try_recv() {
         stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
+    publish(&stats, &mut policy);
     if let Some(c) = conn {
         c.close(0u32.into(), b"bye");
     }

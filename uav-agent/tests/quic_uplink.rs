@@ -126,6 +126,8 @@ async fn run(peer: Peer) -> (a2uav_agent::stats::AgentStats, usize) {
         },
         flush: Duration::from_secs(2),
         tls: None,
+        queue: 64,
+        hopeless_drop: true,
     };
     let tls = FleetTls::load(&dir, Identity::Uav(2)).unwrap();
     let up = tokio::spawn(uplink_quic::run(

@@ -30,6 +30,7 @@ pub mod evaluate;
 pub mod failure_sweep;
 pub mod fleet_controller;
 pub mod holdout;
+pub mod level_controller;
 pub mod metrics;
 pub mod mission_edit;
 pub mod model;

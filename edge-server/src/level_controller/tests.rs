@@ -1,0 +1,349 @@
+//! The level controller in virtual time, over a fluid model of shaped
+//! links: a step cut and its restoration, an oscillating link, two
+//! watchers on one trunk, and the plan's split as the starting point.
+
+use super::*;
+use crate::planner::tests::test_q;
+use crate::planner::{PlannerKind, plan};
+
+const DELTA: u64 = 500_000;
+const FPS: f64 = 24.0;
+
+fn profile(scenario: &str) -> Vec<QEntry> {
+    test_q().profile(scenario).unwrap().levels.clone()
+}
+
+fn load(p: &[QEntry], level: CompressionLevel) -> f64 {
+    p.iter().find(|e| e.level == level).unwrap().mean_bytes * FPS
+}
+
+/// A link as a fluid queue: what is offered joins the queue, the link
+/// serves its rate.
+#[derive(Default)]
+struct Fluid {
+    queue: f64,
+    served: f64,
+    busy_s: f64,
+}
+
+impl Fluid {
+    /// The agents drop what waited longer than Δ, so the queue holds at
+    /// most Δ of the link's rate.
+    fn step(&mut self, rate: f64, offered: f64, dt: f64) {
+        self.queue = (self.queue + offered * dt).min(rate * DELTA as f64 / 1e6);
+        let s = self.queue.min(rate * dt);
+        self.queue -= s;
+        self.served += s;
+        self.busy_s += s / rate;
+    }
+
+    /// The uplink's report for the last interval; resets the meter.
+    fn report(&mut self, rate: f64, task_bytes: f64) -> LinkReport {
+        let r = LinkReport {
+            goodput_bytes_per_s: (self.busy_s > 0.0).then(|| self.served / self.busy_s),
+            queueing_delay_us: Some((self.queue / rate * 1e6) as u64),
+            queued: (self.queue / task_bytes) as u64,
+        };
+        self.served = 0.0;
+        self.busy_s = 0.0;
+        r
+    }
+}
+
+/// Runs `secs` of one-watcher-per-entry traffic over links whose rate at
+/// time t is `rate(link, t)`; reports every second, ticks every 100 ms.
+/// Returns, per 100 ms step, (time, levels, each link's queueing delay).
+#[allow(clippy::type_complexity)]
+fn run(
+    c: &mut LevelController,
+    links: &[LinkId],
+    rate: impl Fn(LinkId, f64) -> f64,
+    secs: f64,
+) -> Vec<(f64, BTreeMap<u32, CompressionLevel>, BTreeMap<LinkId, f64>)> {
+    let mut fluid: BTreeMap<LinkId, Fluid> = links.iter().map(|&l| (l, Fluid::default())).collect();
+    let watchers = c.watchers.clone();
+    let mut out = Vec::new();
+    let dt = 0.1;
+    for step in 0..(secs / dt) as u64 {
+        let t = step as f64 * dt;
+        let now = (t * 1e6) as u64;
+        for (&l, f) in &mut fluid {
+            let offered: f64 = watchers
+                .iter()
+                .filter(|w| w.path.contains(&l))
+                .map(|w| load(&w.profile, c.levels()[&w.uav]))
+                .sum();
+            f.step(rate(l, t), offered, dt);
+        }
+        if step % 10 == 9 {
+            for (&l, f) in &mut fluid {
+                let n = watchers
+                    .iter()
+                    .filter(|w| w.path.contains(&l))
+                    .count()
+                    .max(1);
+                let task = watchers
+                    .iter()
+                    .filter(|w| w.path.contains(&l))
+                    .map(|w| load(&w.profile, c.levels()[&w.uav]) / FPS)
+                    .sum::<f64>()
+                    / n as f64;
+                let r = f.report(rate(l, t), task.max(1.0));
+                c.report(l, r, now);
+            }
+        }
+        c.tick(now);
+        let delays = fluid
+            .iter()
+            .map(|(&l, f)| (l, f.queue / rate(l, t)))
+            .collect();
+        out.push((t, c.levels().clone(), delays));
+    }
+    out
+}
+
+fn one_watcher() -> LevelController {
+    let w = Watcher {
+        uav: 1,
+        path: vec![1],
+        profile: profile("maritime"),
+    };
+    LevelController::new(
+        ControllerConfig::for_deadline(DELTA),
+        FPS,
+        vec![w],
+        &BTreeMap::from([(1, 2.5e6)]),
+    )
+}
+
+#[test]
+fn a_cut_degrades_at_once_and_the_restore_brings_the_plans_level_back() {
+    let mut c = one_watcher();
+    let planned = c.levels()[&1];
+    let p = profile("maritime");
+    assert!(load(&p, planned) <= 2.5e6, "the plan fits its link");
+    // 2.5 MB/s, cut to 0.6 MB/s from 10 s to 70 s, then restored.
+    let cut = |_: LinkId, t: f64| {
+        if (10.0..70.0).contains(&t) {
+            0.6e6
+        } else {
+            2.5e6
+        }
+    };
+    let trace = run(&mut c, &[1], cut, 120.0);
+    assert!(c.changes() >= 3, "{} changes", c.changes());
+    let at = |t: f64| &trace[(t * 10.0).round() as usize];
+    // Before the cut nothing moves.
+    assert_eq!(at(9.9).1[&1], planned);
+    // Within 2 s of the cut (at most two reports) the level is coarser
+    // and its load fits the headroom of the cut rate.
+    let degraded = at(12.0).1[&1];
+    assert!(degraded > planned, "{degraded:?} after the cut");
+    assert!(load(&p, degraded) <= 0.8 * 0.6e6 + 1.0);
+    // The backlog drains within 5 s of the cut; afterwards the queueing
+    // delay passes the congestion mark (Δ/4) only while a probe finds the
+    // ceiling: under 10 % of the cut's remaining 55 s.
+    let limit = DELTA as f64 / 1e6 / 4.0;
+    assert!(at(15.0).2[&1] < limit, "delay {} s at 15 s", at(15.0).2[&1]);
+    let over = trace[150..700].iter().filter(|s| s.2[&1] > limit).count();
+    assert!(over < 55, "{over} of 550 steps over Δ/4 in the cut");
+    // Failed probes back off: each wait is longer than the one before.
+    let ups: Vec<f64> = trace[150..700]
+        .windows(2)
+        .filter(|w| w[1].1[&1] < w[0].1[&1])
+        .map(|w| w[1].0)
+        .collect();
+    assert!(ups.len() <= 4, "probes in the cut at {ups:?}");
+    for g in ups.windows(3) {
+        assert!(g[2] - g[1] > g[1] - g[0], "probes at {ups:?}");
+    }
+    // After the restore the probes climb back to the plan's level, never
+    // beyond it, within 45 s.
+    assert_eq!(at(115.0).1[&1], planned);
+    assert!(trace.iter().all(|s| s.1[&1] >= planned));
+}
+
+#[test]
+fn an_oscillating_link_changes_upward_at_most_once_per_interval() {
+    let mut c = one_watcher();
+    let cfg = ControllerConfig::for_deadline(DELTA);
+    // 2 s at 2.5 MB/s, 2 s at 0.6 MB/s, for two minutes.
+    let osc = |_: LinkId, t: f64| {
+        if (t as u64 / 2) % 2 == 1 {
+            0.6e6
+        } else {
+            2.5e6
+        }
+    };
+    let trace = run(&mut c, &[1], osc, 120.0);
+    let mut ups = Vec::new();
+    for w in trace.windows(2) {
+        if w[1].1[&1] < w[0].1[&1] {
+            ups.push(w[1].0);
+        }
+    }
+    for pair in ups.windows(2) {
+        assert!(
+            (pair[1] - pair[0]) * 1e6 >= cfg.min_interval_us as f64 - 1.0,
+            "upward changes at {ups:?}"
+        );
+    }
+    // It settles low and probes ever more rarely instead of chasing every
+    // swing: with the quiet period doubling (5, 10, 20, 40 s) at most five
+    // probes fit in two minutes, against 30 swings.
+    assert!(!ups.is_empty() && ups.len() <= 5, "probed at {ups:?}");
+    assert!(c.changes() <= 11, "{} changes", c.changes());
+}
+
+#[test]
+fn two_watchers_behind_one_trunk_converge_to_the_same_fair_split() {
+    let watchers = vec![
+        Watcher {
+            uav: 1,
+            path: vec![1, 3],
+            profile: profile("maritime"),
+        },
+        Watcher {
+            uav: 2,
+            path: vec![2, 3],
+            profile: profile("tools"),
+        },
+    ];
+    let cap = BTreeMap::from([(1, 10e6), (2, 10e6), (3, 2.5e6)]);
+    let mut c = LevelController::new(ControllerConfig::for_deadline(DELTA), FPS, watchers, &cap);
+    let cut = |l: LinkId, t: f64| if l == 3 && t >= 5.0 { 0.6e6 } else { cap[&l] };
+    let trace = run(&mut c, &[1, 2, 3], cut, 120.0);
+    let last = &trace.last().unwrap().1;
+    // Identical byte profiles: each gets half of the trunk's budget, and
+    // they move together at every step (one split, no fight).
+    assert_eq!(last[&1], last[&2], "{last:?}");
+    // (Before the cut they hold the plan's split, where the one served
+    // second takes what the first one's level left.)
+    assert!(trace[60..].iter().all(|s| s.1[&1] == s.1[&2]));
+    let total = load(&profile("maritime"), last[&1]) + load(&profile("tools"), last[&2]);
+    assert!(total <= 0.8 * 0.6e6 + 1.0, "{total} B/s on the trunk");
+    // Converged: in the last minute at most one probe (up and back down,
+    // for both watchers).
+    let moves = trace[600..].windows(2).filter(|w| w[1].1 != w[0].1).count();
+    assert!(moves <= 2, "{moves} moves in the last minute");
+    // The watchers' own links never congested, so only the trunk has a
+    // budget.
+    assert_eq!((c.budget(1), c.budget(2)), (None, None));
+    assert!(c.budget(3).is_some());
+}
+
+#[test]
+fn repeated_reports_of_one_congestion_do_not_spiral() {
+    let mut c = one_watcher();
+    let r = LinkReport {
+        goodput_bytes_per_s: Some(0.6e6),
+        queueing_delay_us: Some(400_000),
+        queued: 20,
+    };
+    let first = c.report(1, r, 1_000_000);
+    assert_eq!(first.len(), 1);
+    for i in 2..20 {
+        assert!(c.report(1, r, i * 1_000_000).is_empty());
+    }
+    assert_eq!(c.budget(1), Some(0.8 * 0.6e6));
+    // A report that shows no congestion changes nothing by itself.
+    let calm = LinkReport {
+        goodput_bytes_per_s: Some(0.6e6),
+        queueing_delay_us: Some(1_000),
+        queued: 0,
+    };
+    assert!(c.report(1, calm, 30_000_000).is_empty());
+}
+
+#[test]
+fn the_controller_starts_from_the_plans_levels() {
+    let q = test_q();
+    let scen = vec!["maritime".to_string(), "tools".to_string()];
+    let mut compared = 0;
+    for seed in 0..6 {
+        let m = Mission::random(seed, 30, 5, &scen);
+        let f = plan(PlannerKind::Greedy, &m, &q).unwrap();
+        let c =
+            LevelController::from_plan(ControllerConfig::for_deadline(DELTA), &f, &m, &q).unwrap();
+        let planned: BTreeMap<u32, CompressionLevel> = f
+            .uavs
+            .iter()
+            .filter(|u| u.role == Role::Watch)
+            .filter_map(|u| Some((u.id, u.level?)))
+            .collect();
+        assert_eq!(c.levels(), &planned, "seed {seed}");
+        compared += planned.len();
+    }
+    assert!(compared >= 6, "only {compared} watchers compared");
+}
+
+#[test]
+fn a_plan_with_a_dangling_next_hop_is_refused() {
+    let q = test_q();
+    let scen = vec!["maritime".to_string()];
+    let m = Mission::random(1, 20, 3, &scen);
+    let mut f = plan(PlannerKind::Greedy, &m, &q).unwrap();
+    let w = f
+        .uavs
+        .iter_mut()
+        .find(|u| u.role == Role::Watch)
+        .expect("a watcher");
+    w.next_hop = Some(NextHop::Uav(999));
+    let id = w.id;
+    let e =
+        LevelController::from_plan(ControllerConfig::for_deadline(DELTA), &f, &m, &q).unwrap_err();
+    assert_eq!(e, format!("UAV {id}'s next hop 999 is not planned"));
+}
+
+#[test]
+fn thresholds_that_cannot_work_are_refused_by_name() {
+    let ok = ControllerConfig::for_deadline(DELTA);
+    assert_eq!(ok.validate(), Ok(()));
+    for (cfg, field) in [
+        (
+            ControllerConfig {
+                headroom: 0.0,
+                ..ok.clone()
+            },
+            "headroom",
+        ),
+        (
+            ControllerConfig {
+                headroom: 1.5,
+                ..ok.clone()
+            },
+            "headroom",
+        ),
+        (
+            ControllerConfig {
+                delay_fraction: 1.0,
+                ..ok.clone()
+            },
+            "delay_fraction",
+        ),
+        (
+            ControllerConfig {
+                probe_gain: 1.0,
+                ..ok.clone()
+            },
+            "probe_gain",
+        ),
+        (
+            ControllerConfig {
+                queue_tasks: 0,
+                ..ok.clone()
+            },
+            "queue_tasks",
+        ),
+        (
+            ControllerConfig {
+                max_quiet_us: 1,
+                ..ok.clone()
+            },
+            "max_quiet_us",
+        ),
+    ] {
+        let e = cfg.validate().unwrap_err();
+        assert!(e.starts_with(&format!("{field}: expected")), "{e}");
+    }
+}

@@ -34,7 +34,7 @@ log() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 mkdir -p "$home"/{wheels,onnxruntime,models}
 
 if [ "${A2UAV_SKIP_APT:-0}" != 1 ] && command -v apt-get >/dev/null; then
-  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel)
+  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel iproute2 nftables)
   # The dashboard test's browser; a device that only runs the daemons can skip it.
   [ "${A2UAV_SKIP_BROWSER:-0}" = 1 ] || pkgs+=(chromium)
   missing=()

@@ -100,7 +100,31 @@ fn pymavlink_ground_station_uploads_a_mission_the_agent_applies() {
         "{t}"
     );
 
+    // A2_LEVEL through the parameter protocol, as QGroundControl speaks it.
+    let l = step(&steps, "param_list");
+    assert_eq!(l["ids"], serde_json::json!(["A2_LEVEL"]), "{l}");
+    assert_eq!(
+        (l["count"].as_u64(), l["value"].as_f64()),
+        (Some(1), Some(35.0)),
+        "{l}"
+    );
+    let set = step(&steps, "param_set");
+    assert_eq!(set["value"], 60.0, "{set}");
+    assert_eq!(set["type"], 9, "MAV_PARAM_TYPE_REAL32");
+    assert_eq!(
+        step(&steps, "param_bad")["value"],
+        60.0,
+        "a refused set echoes the level in force"
+    );
+    assert_eq!(step(&steps, "link")["seen"], true, "the A2_LINK report");
+
     assert!(a.terminate(Duration::from_secs(10)).success());
+    let changed = a.events_named("level_changed");
+    assert_eq!(changed.len(), 1, "{changed:?}");
+    assert_eq!(
+        (changed[0]["from"].as_u64(), changed[0]["to"].as_u64()),
+        (Some(35), Some(60))
+    );
     // The good mission was applied once; the refused one changed nothing.
     let applied = a.events_named("assignment");
     assert_eq!(applied.len(), 1, "{applied:?}");

@@ -68,6 +68,7 @@ pub mod mav {
     /// (`MAV_COMP_ID_MISSIONPLANNER`).
     pub const EDGE: mission_protocol::Peer = (254, 190);
 
+    pub mod level_param;
     #[cfg(feature = "tokio")]
     pub mod mavlink_link;
     pub mod mission_download;

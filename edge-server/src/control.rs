@@ -58,15 +58,23 @@ pub struct Fetch {
 pub enum Request {
     Push(Push),
     Fetch(Fetch),
+    /// Set watchers' compression levels (`A2_LEVEL`, confirmed or given up
+    /// in the events `level_applied` / `level_unconfirmed`).
+    SetLevels(Vec<(u8, a2uav_common::CompressionLevel)>),
 }
 
 /// What the control plane tells the planner.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum ControlEvent {
     /// Planned UAVs lost (debounced): repair the formation.
     Repair { lost: Vec<u8> },
     /// A UAV back and steady: it can be planned again.
     Rejoined { uav: u8 },
+    /// What a UAV's uplink measured (its `A2_LINK` report, 1 Hz).
+    LinkReport {
+        uav: u8,
+        values: a2uav_common::mav::level_param::LinkValues,
+    },
 }
 
 fn now() -> Now {
@@ -131,6 +139,9 @@ impl Control {
                         Request::Fetch(f) => {
                             done.fetches.insert(next_batch, f.done);
                             core.handle(now(), Input::Download { batch: next_batch, uavs: f.uavs });
+                        }
+                        Request::SetLevels(levels) => {
+                            core.handle(now(), Input::SetLevels { levels });
                         }
                     }
                 }
@@ -209,6 +220,11 @@ impl Control {
                 Action::Rejoined { uav } => {
                     if let Some(tx) = &self.events {
                         let _ = tx.send(ControlEvent::Rejoined { uav });
+                    }
+                }
+                Action::LinkReport { uav, values } => {
+                    if let Some(tx) = &self.events {
+                        let _ = tx.send(ControlEvent::LinkReport { uav, values });
                     }
                 }
             }

@@ -40,6 +40,13 @@
 //!   and comes back steady (a restarted agent gets a fresh chance). The
 //!   error reported is the vehicle's refusal if it refused at any attempt,
 //!   else the timeout.
+//! - **Closed-loop compression** ([`a2uav_common::mav::level_param`]):
+//!   each hop's `A2_LINK` report comes out as [`Action::LinkReport`] for
+//!   the level controller; [`Input::SetLevels`] sends `PARAM_SET A2_LEVEL`,
+//!   repeated every [`LEVEL_RETRY`] until the UAV's `PARAM_VALUE` shows the
+//!   level (`level_applied`), at most [`LEVEL_TRIES`] times
+//!   (`level_unconfirmed`). A newer level for the same UAV replaces one
+//!   still in flight.
 //! - **Mission downloads**: a batch of [`MissionFetcher`]s reading each
 //!   UAV's current mission (a restarted edge learns the formation in force
 //!   from the fleet instead of moving it), answered with
@@ -48,6 +55,8 @@
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
 
+use a2uav_common::CompressionLevel;
+use a2uav_common::mav::level_param::{self, LinkValues};
 use a2uav_common::mav::mission_download::{FetchOutput, MissionFetcher};
 use a2uav_common::mav::mission_protocol::Peer;
 use a2uav_common::mav::mission_upload::{MissionSender, SenderOutput, UploadError};
@@ -64,6 +73,11 @@ use crate::battery_watch::BatteryWatch;
 
 pub use a2uav_common::clock::Now;
 pub use a2uav_common::mav::{AGENT_COMPONENT, EDGE};
+
+/// How long a `PARAM_SET A2_LEVEL` waits for its `PARAM_VALUE`.
+pub const LEVEL_RETRY: Duration = Duration::from_millis(500);
+/// Sends of one level before it is given up as unconfirmed.
+pub const LEVEL_TRIES: u32 = 5;
 
 /// Missions to upload: system id → items.
 pub type Missions = Vec<(u8, Vec<MISSION_ITEM_INT_DATA>)>;
@@ -116,6 +130,8 @@ pub enum Input<'a> {
     /// formation they fly; their one `MISSION_ITEM_REACHED` went to the
     /// edge before): on station, so their battery drain is measured.
     OnStation { uavs: Vec<u8> },
+    /// Set these watchers' compression levels (`A2_LEVEL`).
+    SetLevels { levels: Vec<(u8, CompressionLevel)> },
 }
 
 /// One UAV's downloaded mission, or why not.
@@ -151,6 +167,16 @@ pub enum Action {
         batch: u64,
         results: Vec<Downloaded>,
     },
+    /// UAV `uav`'s uplink measured this (its `A2_LINK` report).
+    LinkReport { uav: u8, values: LinkValues },
+}
+
+/// A level on its way to a watcher.
+#[derive(Debug)]
+struct LevelSet {
+    level: CompressionLevel,
+    next_at: Instant,
+    sent: u32,
 }
 
 #[derive(Debug)]
@@ -228,6 +254,7 @@ pub struct FleetController {
     fetches: Option<Fetches>,
     queued_fetches: VecDeque<(u64, Vec<u8>)>,
     next_tick: Option<Instant>,
+    level_sets: BTreeMap<u8, LevelSet>,
     actions: VecDeque<Action>,
     /// Time zero of the battery histories: the first input's time.
     origin: Option<Instant>,
@@ -248,6 +275,7 @@ impl FleetController {
             fetches: None,
             queued_fetches: VecDeque::new(),
             next_tick: None,
+            level_sets: BTreeMap::new(),
             actions: VecDeque::new(),
             origin: None,
         }
@@ -310,6 +338,19 @@ impl FleetController {
                 self.queued_fetches.push_back((batch, uavs));
                 self.start_fetches(now.mono);
             }
+            Input::SetLevels { levels } => {
+                for (uav, level) in levels {
+                    self.level_sets.insert(
+                        uav,
+                        LevelSet {
+                            level,
+                            next_at: now.mono + LEVEL_RETRY,
+                            sent: 1,
+                        },
+                    );
+                    self.send_level(uav, level);
+                }
+            }
             Input::Plan { active } => {
                 self.pending_lost.retain(|u| active.contains(u));
                 if self.pending_lost.is_empty() {
@@ -319,6 +360,13 @@ impl FleetController {
             }
         }
         self.finish_batch(now.mono);
+    }
+
+    fn send_level(&mut self, uav: u8, level: CompressionLevel) {
+        self.actions.push_back(Action::Send {
+            to: Some(uav),
+            msg: level_param::set_level((uav, AGENT_COMPONENT), level),
+        });
     }
 
     fn on_message(&mut self, now: Now, from: Peer, msg: &MavMessage) {
@@ -381,6 +429,27 @@ impl FleetController {
                     s.on_station = true;
                     let position = s.position;
                     self.event("uav_on_station", json!({ "uav": id, "position": position }));
+                }
+            }
+            MavMessage::DEBUG_VECT(_) if from.1 == AGENT_COMPONENT => {
+                if let Some(values) = level_param::parse_link_report(msg) {
+                    self.actions
+                        .push_back(Action::LinkReport { uav: id, values });
+                }
+            }
+            MavMessage::PARAM_VALUE(_) if from.1 == AGENT_COMPONENT => {
+                let in_force = level_param::parse_level_value(msg).flatten();
+                let confirmed = self
+                    .level_sets
+                    .get(&id)
+                    .is_some_and(|s| Some(s.level) == in_force);
+                if confirmed {
+                    let sent = self.level_sets.remove(&id).map_or(0, |s| s.sent);
+                    let level = in_force.map(CompressionLevel::get);
+                    self.event(
+                        "level_applied",
+                        json!({ "uav": id, "level": level, "sends": sent }),
+                    );
                 }
             }
             MavMessage::TIMESYNC(t) if t.tc1 != 0 => {
@@ -619,7 +688,9 @@ impl FleetController {
             .fetches
             .iter()
             .flat_map(|f| f.fetchers.values().filter_map(MissionFetcher::poll_timeout));
+        let levels = self.level_sets.values().map(|s| s.next_at);
         lost.chain(rejoin)
+            .chain(levels)
             .chain(uploads)
             .chain(retries)
             .chain(fetches)
@@ -633,6 +704,31 @@ impl FleetController {
         let t = now.mono;
         self.origin.get_or_insert(t);
         let next_tick = *self.next_tick.get_or_insert(t);
+        // Levels not yet confirmed: send again, or give up.
+        let due: Vec<u8> = self
+            .level_sets
+            .iter()
+            .filter(|(_, s)| s.next_at <= t)
+            .map(|(&u, _)| u)
+            .collect();
+        for uav in due {
+            let Some(s) = self.level_sets.get_mut(&uav) else {
+                continue;
+            };
+            if s.sent >= LEVEL_TRIES {
+                let (level, sent) = (s.level.get(), s.sent);
+                self.level_sets.remove(&uav);
+                self.event(
+                    "level_unconfirmed",
+                    json!({ "uav": uav, "level": level, "sends": sent }),
+                );
+            } else {
+                s.sent += 1;
+                s.next_at = t + LEVEL_RETRY;
+                let level = s.level;
+                self.send_level(uav, level);
+            }
+        }
         // Liveness: `lost_after` of silence.
         let mut newly_lost = Vec::new();
         for u in self.uavs.values_mut() {

@@ -23,6 +23,7 @@ pub mod analyzer;
 pub mod battery_watch;
 pub mod calibrate;
 pub mod classifier;
+pub mod closed_loop;
 pub mod config;
 pub mod control;
 pub mod dashboard;

@@ -30,6 +30,7 @@ use serde_json::json;
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{info, warn};
 
+use crate::closed_loop::ClosedLoop;
 use crate::config::ServeConfig;
 use crate::control::{
     self, AGENT_COMPONENT, Control, ControlEvent, ControllerConfig, EDGE, FleetState, Push,
@@ -61,6 +62,9 @@ pub struct MissionServe {
     /// was asked for explicitly (then failing to bind it is an error; the
     /// default path only warns, e.g. when another edge holds it). `None`: off.
     pub control_socket: Option<(std::path::PathBuf, bool)>,
+    /// Closed-loop compression ([`crate::closed_loop`]) with these
+    /// thresholds; `None`: the plan's levels for the whole mission.
+    pub closed_loop: Option<crate::level_controller::ControllerConfig>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -648,6 +652,60 @@ async fn operate(
     Ok(out)
 }
 
+/// One step of the closed loop: follows the formation in force, then a
+/// link report (or, without one, a tick); sends the levels that change.
+async fn follow_levels(
+    ctl: &Running,
+    l: &mut ClosedLoop,
+    plan: &Plan,
+    q: &QTable,
+    report: Option<(u8, a2uav_common::mav::level_param::LinkValues)>,
+) -> Result<(), OrchestrateError> {
+    match l.follow(&plan.formation, &plan.mission, q) {
+        Ok(true) => info!("closed loop follows the new formation (its levels are the ceiling)"),
+        Ok(false) => {}
+        Err(e) => {
+            warn!(error = %e, "closed loop cannot follow the new formation; levels stay");
+            return Ok(());
+        }
+    }
+    let changes = match report {
+        Some((uav, v)) => l.report(uav, v),
+        None => l.tick(),
+    };
+    if changes.is_empty() {
+        return Ok(());
+    }
+    let mut sets = Vec::new();
+    for c in &changes {
+        let Ok(uav) = u8::try_from(c.uav) else {
+            continue;
+        };
+        let planned = plan
+            .formation
+            .uavs
+            .iter()
+            .find(|u| u.id == c.uav)
+            .and_then(|u| u.level)
+            .map(|l| l.get());
+        let cause = match report {
+            Some((from, v)) => json!({ "link": from, "goodput_bytes_per_s": v.goodput_bytes_per_s,
+                                        "queueing_delay_s": v.queueing_delay_s, "queued": v.queued }),
+            None => json!("probe"),
+        };
+        info!(uav, level = %c.level, ?planned, "level change");
+        emit(
+            "level_changed",
+            json!({ "uav": uav, "level": c.level.get(), "planned": planned, "cause": cause }),
+        );
+        sets.push((uav, c.level));
+    }
+    ctl.requests
+        .send(control::Request::SetLevels(sets))
+        .await
+        .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))
+}
+
 /// `serve --mission` after the first plan: repairs the formation on every
 /// loss the control plane reports, offers rejoined UAVs to the next plan,
 /// and applies operator commands.
@@ -662,6 +720,16 @@ async fn keep_formation(
     energy_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     // Each UAV's low battery is acted on (or warned about) once.
     let mut low_seen: BTreeSet<u32> = BTreeSet::new();
+    let mut levels = match &m.closed_loop {
+        Some(cfg) => match ClosedLoop::new(cfg.clone(), &plan.formation, &plan.mission, &m.q) {
+            Ok(l) => {
+                info!("closed-loop compression on");
+                Some(l)
+            }
+            Err(e) => return Err(OrchestrateError::Plan(format!("--closed-loop: {e}"))),
+        },
+        None => None,
+    };
     loop {
         let ev = tokio::select! {
             ev = ctl.events.recv() => match ev {
@@ -669,6 +737,9 @@ async fn keep_formation(
                 None => return Ok(()),
             },
             _ = energy_tick.tick() => {
+                if let Some(l) = levels.as_mut() {
+                    follow_levels(ctl, l, &plan, &m.q, None).await?;
+                }
                 let low: Vec<_> = low_batteries(ctl, m, &plan, plan.started.elapsed())
                     .into_iter()
                     .filter(|l| low_seen.insert(l.0))
@@ -685,6 +756,11 @@ async fn keep_formation(
             }
         };
         match ev {
+            ControlEvent::LinkReport { uav, values } => {
+                if let Some(l) = levels.as_mut() {
+                    follow_levels(ctl, l, &plan, &m.q, Some((uav, values))).await?;
+                }
+            }
             ControlEvent::Rejoined { uav } => {
                 // Back in the mission's fleet as an idle UAV.
                 let Some(spec) = m.mission.uavs.iter().find(|u| u.id == u32::from(uav)) else {

@@ -13,6 +13,9 @@ uploads listed in the scenario and prints one JSON line per step:
             (REQUEST_LIST, COUNT, REQUEST_INT per item, ACK): the good one,
             since the bad one was refused
   timesync  a TIMESYNC request (must be answered with the echo)
+  params    PARAM_REQUEST_LIST (A2_LEVEL is listed), PARAM_SET A2_LEVEL = 60
+            (echoed as 60), PARAM_SET A2_LEVEL = 0.5 (refused: echoed as 60)
+  link      the agent's A2_LINK DEBUG_VECT report (1 Hz)
 
 With a third argument (the fleet's signing passphrase) it instead uploads
 once unsigned (must be ignored) and once signed (must be accepted).
@@ -143,6 +146,34 @@ def main():
     pos = m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
     bat = m.recv_match(type="BATTERY_STATUS", blocking=True, timeout=5)
     emit(step="telemetry", position=pos is not None, battery=None if bat is None else bat.battery_remaining)
+
+    def level_value(timeout=5.0):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            v = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1)
+            if v is not None and v.param_id == "A2_LEVEL":
+                return v
+        return None
+
+    m.mav.param_request_list_send(sysid, 191)
+    v = level_value()
+    emit(step="param_list", ids=[] if v is None else [v.param_id],
+         count=None if v is None else v.param_count, value=None if v is None else v.param_value)
+    m.mav.param_set_send(sysid, 191, b"A2_LEVEL", 60.0, mav.MAV_PARAM_TYPE_REAL32)
+    v = level_value()
+    emit(step="param_set", value=None if v is None else v.param_value,
+         type=None if v is None else v.param_type)
+    m.mav.param_set_send(sysid, 191, b"A2_LEVEL", 0.5, mav.MAV_PARAM_TYPE_REAL32)
+    v = level_value()
+    emit(step="param_bad", value=None if v is None else v.param_value)
+    rep = None
+    deadline = time.time() + 5
+    while time.time() < deadline:
+        d = m.recv_match(type="DEBUG_VECT", blocking=True, timeout=1)
+        if d is not None and d.name == "A2_LINK":
+            rep = d
+            break
+    emit(step="link", seen=rep is not None, queued=None if rep is None else rep.z)
     return 0
 
 

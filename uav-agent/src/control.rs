@@ -5,7 +5,10 @@
 //! autopilot link) and one timer; the controller decides (mission receive
 //! and apply, flight, telemetry, TIMESYNC answers). Every applied
 //! assignment reaches the data plane through the `applied` watch channel
-//! and is one JSON line on stdout (`{"event":"assignment", ...}`).
+//! and is one JSON line on stdout (`{"event":"assignment", ...}`). Before
+//! every timer step the uplink's measurement is handed to the controller,
+//! which reports it to the edge at 1 Hz (`A2_LINK`, closed-loop
+//! compression).
 
 use std::io;
 use std::time::{Duration, Instant};
@@ -17,7 +20,10 @@ use tokio::sync::watch;
 use tokio::time::sleep_until;
 use tracing::{info, warn};
 
+use a2uav_common::mav::level_param::LinkValues;
+
 use crate::flight::EnergyModel;
+use crate::stats::StatsHandle;
 pub use crate::uav_controller::{AGENT_COMPONENT, Applied};
 use crate::uav_controller::{Action, Input, Now, UavController, UavSetup};
 
@@ -78,6 +84,7 @@ async fn drain(
 pub async fn run(
     cfg: ControlConfig,
     applied: watch::Sender<Option<Applied>>,
+    stats: StatsHandle,
     mut stop: watch::Receiver<bool>,
 ) -> io::Result<()> {
     let me = (cfg.system_id, AGENT_COMPONENT);
@@ -115,7 +122,15 @@ pub async fn run(
                     tokio::time::sleep(Duration::from_millis(200)).await;
                 }
             },
-            () = sleep_until(deadline.into()) => core.handle_timeout(now()),
+            () = sleep_until(deadline.into()) => {
+                let l = stats.link();
+                core.set_link(LinkValues {
+                    goodput_bytes_per_s: l.goodput_bytes_per_s,
+                    queueing_delay_s: l.queueing_delay_ms.map(|ms| ms / 1e3),
+                    queued: l.queued,
+                });
+                core.handle_timeout(now());
+            }
             _ = stop.changed() => break,
         }
     }

@@ -271,9 +271,9 @@ pub async fn run(
     let control = cfg.control.clone().map(|cc| {
         let (applied_tx, applied_rx) = watch::channel(None);
         tokio::spawn(follow_plans(cfg.clone(), applied_rx, up_tx, watch_tx));
-        let stop = stop_rx.clone();
+        let (stop, st) = (stop_rx.clone(), stats.clone());
         tokio::spawn(async move {
-            if let Err(e) = control::run(cc, applied_tx, stop).await {
+            if let Err(e) = control::run(cc, applied_tx, st, stop).await {
                 error!(error = %e, "MAVLink control plane failed");
             }
         })

@@ -190,6 +190,11 @@ impl StatsHandle {
     pub fn snapshot(&self) -> AgentStats {
         self.0.borrow().clone()
     }
+
+    /// What the uplink measures now (no copy of the rest).
+    pub fn link(&self) -> crate::uplink_policy::LinkStats {
+        self.0.borrow().link.clone()
+    }
 }
 
 #[cfg(test)]

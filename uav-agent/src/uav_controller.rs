@@ -23,6 +23,11 @@
 //!   `GLOBAL_POSITION_INT` at 4 Hz, `BATTERY_STATUS` at 1 Hz,
 //!   `MISSION_ITEM_REACHED` on arrival, and `TIMESYNC` answers on the edge
 //!   clock's request (the reply carries our wall clock, [`Now::wall_ns`]).
+//! - **Closed-loop compression** ([`a2uav_common::mav::level_param`]): the
+//!   uplink's measurement ([`UavController::set_link`]) as an `A2_LINK`
+//!   report at 1 Hz, and the `A2_LEVEL` parameter: a `PARAM_SET` from the
+//!   edge changes a watcher's level at once (no flight, it stays on
+//!   station), answered with `PARAM_VALUE`; reads and lists are answered.
 //!
 //! [`crate::control`] is the thin loop around it (sockets, timers); the
 //! tests drive it in virtual time, against the edge's controller too
@@ -31,6 +36,7 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+use a2uav_common::mav::level_param::{self, LinkValues};
 use a2uav_common::mav::mission_items::{self, Assignment, autopilot_items};
 use a2uav_common::mav::mission_protocol::{MissionReceiver, Output, Peer};
 use a2uav_common::mav::mission_upload::{MissionSender, SenderOutput};
@@ -128,6 +134,8 @@ pub struct UavController {
     boot: Option<Instant>,
     timers: Option<Timers>,
     telemetry_ticks: u64,
+    /// The uplink's latest measurement, reported at 1 Hz.
+    link: Option<LinkValues>,
     actions: VecDeque<Action>,
 }
 
@@ -151,6 +159,7 @@ impl UavController {
             boot: None,
             timers: None,
             telemetry_ticks: 0,
+            link: None,
             actions: VecDeque::new(),
             setup,
         }
@@ -164,6 +173,12 @@ impl UavController {
     /// The assignment the data plane follows now.
     pub fn applied(&self) -> Option<&Applied> {
         self.applied.as_ref()
+    }
+
+    /// The uplink's latest measurement; the next 1 Hz telemetry tick
+    /// reports it to the edge.
+    pub fn set_link(&mut self, v: LinkValues) {
+        self.link = Some(v);
     }
 
     /// Where the UAV is (autopilot's report, else the kinematic model).
@@ -224,7 +239,17 @@ impl UavController {
                         }),
                     });
                 }
+                _ if level_param::asks_for_level(msg, self.me()) => {
+                    self.actions.push_back(Action::ToEdge {
+                        to: Some(from.0),
+                        msg: level_param::level_value(self.level()),
+                    });
+                }
                 _ => {
+                    if let Some(set) = level_param::parse_set_level(msg, self.me()) {
+                        self.set_level(from, set);
+                        return;
+                    }
                     let out = self.receiver.handle(now.mono, from, msg);
                     self.receiver_outputs(now.mono, out);
                 }
@@ -312,9 +337,61 @@ impl UavController {
                     to: None,
                     msg: battery,
                 });
+                if let Some(v) = self.link {
+                    let boot = self.boot.unwrap_or(t);
+                    let us = t.saturating_duration_since(boot).as_micros() as u64;
+                    self.actions.push_back(Action::ToEdge {
+                        to: None,
+                        msg: level_param::link_report(v, us),
+                    });
+                }
             }
             self.telemetry_ticks += 1;
         }
+    }
+
+    fn me(&self) -> (u8, u8) {
+        (self.setup.system_id, AGENT_COMPONENT)
+    }
+
+    /// The level in force: a watcher's, `None` for any other role.
+    pub fn level(&self) -> Option<a2uav_common::CompressionLevel> {
+        self.applied.as_ref().and_then(|a| a.assignment.level)
+    }
+
+    /// A `PARAM_SET A2_LEVEL` from `from`: a watcher takes a valid level at
+    /// once; a bad value, or a UAV with no level, keeps what it has. Either
+    /// way the answer is the value in force.
+    fn set_level(&mut self, from: Peer, set: Result<a2uav_common::CompressionLevel, f32>) {
+        let id = self.setup.system_id;
+        match (set, self.applied.as_mut()) {
+            (Ok(level), Some(a)) if a.assignment.level.is_some() => {
+                let was = a.assignment.level;
+                if was != Some(level) {
+                    a.assignment.level = Some(level);
+                    let applied = self.applied.clone();
+                    self.actions.push_back(Action::Applied(applied));
+                    self.event(
+                        "level_changed",
+                        json!({ "uav": id, "from": was.map(|l| l.get()), "to": level.get() }),
+                    );
+                    info!(from = ?was, to = %level, "A2_LEVEL set");
+                }
+            }
+            (Ok(level), _) => {
+                warn!(%level, "A2_LEVEL set on a UAV that is not watching; ignored");
+            }
+            (Err(v), _) => {
+                warn!(
+                    value = v,
+                    "A2_LEVEL must be a whole number 1..=100; keeping the level"
+                );
+            }
+        }
+        self.actions.push_back(Action::ToEdge {
+            to: Some(from.0),
+            msg: level_param::level_value(self.level()),
+        });
     }
 
     fn event(&mut self, name: &'static str, data: Value) {

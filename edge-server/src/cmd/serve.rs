@@ -41,6 +41,11 @@ pub(crate) struct MissionArgs {
     /// $XDG_RUNTIME_DIR/a2uav-edge.sock, else in /tmp ("none": off).
     #[arg(long)]
     pub(crate) control_socket: Option<String>,
+    /// Closed-loop compression: the watchers' levels follow what each hop
+    /// is measured to carry (`A2_LINK` reports in, `A2_LEVEL` parameter
+    /// sets out; the plan's levels stay the ceiling). See docs/closed-loop.md.
+    #[arg(long, requires = "mission")]
+    pub(crate) closed_loop: bool,
 }
 
 pub(crate) fn default_model() -> PathBuf {
@@ -171,7 +176,23 @@ pub(crate) fn mission_serve(
         margin: m.repair_margin,
         ..Default::default()
     });
+    let closed_loop = if m.closed_loop {
+        let deadline_ms = match settings.deadline_ms {
+            Some(d) => d,
+            None => {
+                a2uav_common::config::load_toml::<a2uav_common::fleet::Fleet>(fleet_path)?
+                    .deadline_ms
+            }
+        };
+        let cfg = a2uav_edge::level_controller::ControllerConfig::for_deadline(deadline_ms * 1000);
+        cfg.validate()
+            .map_err(|e| anyhow::anyhow!("--closed-loop: {e}"))?;
+        Some(cfg)
+    } else {
+        None
+    };
     Ok(a2uav_edge::orchestrate::MissionServe {
+        closed_loop,
         mission: a2uav_common::config::load_toml_or_json(mission)?,
         q: load_or_analyze(&qpath, m.dataset.as_ref())?,
         endpoint: link.endpoint,

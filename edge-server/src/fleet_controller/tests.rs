@@ -730,3 +730,130 @@ fn a_uav_excluded_before_it_was_first_heard_is_not_available_when_it_is() {
     let five = s.core.statuses(s.now().mono).pop().unwrap();
     assert!(five.alive && five.excluded && !five.available, "{five:?}");
 }
+
+fn level_sets(actions: &[Action], uav: u8) -> Vec<CompressionLevel> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::Send { to: Some(u), msg } if *u == uav => {
+                level_param::parse_set_level(msg, (uav, AGENT_COMPONENT)).and_then(Result::ok)
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+fn lvl(l: u32) -> CompressionLevel {
+    CompressionLevel::new(l).unwrap()
+}
+
+#[test]
+fn a_level_is_sent_again_until_its_value_is_echoed_and_given_up_after_five_sends() {
+    let mut s = Sim::new();
+    s.heartbeat(3);
+    s.heartbeat(4);
+    s.core.handle(
+        s.now(),
+        Input::SetLevels {
+            levels: vec![(3, lvl(70)), (4, lvl(50))],
+        },
+    );
+    s.drain();
+    assert_eq!(level_sets(&s.actions, 3), [lvl(70)]);
+    // UAV 3 echoes an old value first (not a confirmation), then 70.
+    s.advance_to(ms(600));
+    assert_eq!(level_sets(&s.actions, 3).len(), 2, "resent after 500 ms");
+    let from3 = (3, AGENT_COMPONENT);
+    for v in [Some(lvl(40)), Some(lvl(70))] {
+        let msg = level_param::level_value(v);
+        s.core.handle(
+            s.now(),
+            Input::Mavlink {
+                from: from3,
+                msg: &msg,
+            },
+        );
+        s.drain();
+    }
+    let applied = s.events("level_applied");
+    assert_eq!(applied.len(), 1, "{applied:?}");
+    assert_eq!(
+        (applied[0]["uav"].as_u64(), applied[0]["level"].as_u64()),
+        (Some(3), Some(70))
+    );
+    assert_eq!(applied[0]["sends"], 2);
+    // UAV 4 never answers: five sends, then `level_unconfirmed`.
+    s.beat_until(&[3, 4], Duration::from_secs(5));
+    assert_eq!(
+        level_sets(&s.actions, 3).len(),
+        2,
+        "no resend once confirmed"
+    );
+    assert_eq!(level_sets(&s.actions, 4).len(), LEVEL_TRIES as usize);
+    let gave_up = s.events("level_unconfirmed");
+    assert_eq!(gave_up.len(), 1, "{gave_up:?}");
+    assert_eq!(gave_up[0]["uav"], 4);
+}
+
+#[test]
+fn a_newer_level_replaces_one_in_flight_and_link_reports_come_out() {
+    let mut s = Sim::new();
+    s.heartbeat(3);
+    for l in [60, 80] {
+        s.core.handle(
+            s.now(),
+            Input::SetLevels {
+                levels: vec![(3, lvl(l))],
+            },
+        );
+        s.drain();
+    }
+    // The echo of the first is not the second's confirmation.
+    let msg = level_param::level_value(Some(lvl(60)));
+    let from3 = (3, AGENT_COMPONENT);
+    s.core.handle(
+        s.now(),
+        Input::Mavlink {
+            from: from3,
+            msg: &msg,
+        },
+    );
+    s.drain();
+    assert!(s.events("level_applied").is_empty());
+    s.advance_to(ms(700));
+    assert_eq!(level_sets(&s.actions, 3), [lvl(60), lvl(80), lvl(80)]);
+
+    let v = LinkValues {
+        goodput_bytes_per_s: Some(3e5),
+        queueing_delay_s: Some(0.05),
+        queued: 2,
+    };
+    let report = level_param::link_report(v, 1);
+    s.core.handle(
+        s.now(),
+        Input::Mavlink {
+            from: from3,
+            msg: &report,
+        },
+    );
+    // From the edge's own component or another tool: ignored.
+    s.core.handle(
+        s.now(),
+        Input::Mavlink {
+            from: (3, 1),
+            msg: &report,
+        },
+    );
+    s.drain();
+    let got: Vec<(u8, LinkValues)> = s
+        .actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::LinkReport { uav, values } => Some((*uav, *values)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(got.len(), 1, "{got:?}");
+    assert_eq!(got[0].0, 3);
+    assert_eq!(got[0].1.queued, 2);
+}

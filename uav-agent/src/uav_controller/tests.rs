@@ -368,3 +368,95 @@ fn a_new_next_hop_at_the_same_place_keeps_the_uav_on_station() {
     assert_eq!(s.upload(&items(&moved)), Ok(()));
     assert!(!applied(&s.out[before..])[0].as_ref().unwrap().on_station);
 }
+
+fn level_values(v: &[Action]) -> Vec<Option<a2uav_common::CompressionLevel>> {
+    v.iter()
+        .filter_map(|a| match a {
+            Action::ToEdge { msg, .. } => level_param::parse_level_value(msg),
+            _ => None,
+        })
+        .collect()
+}
+
+fn lvl(l: u32) -> a2uav_common::CompressionLevel {
+    a2uav_common::CompressionLevel::new(l).unwrap()
+}
+
+#[test]
+fn a2_level_changes_a_watchers_level_on_station_and_is_answered() {
+    let mut s = Sim::new(false);
+    s.run_to(Duration::ZERO);
+    assert_eq!(s.upload(&items(&assignment(10.0, 40))), Ok(()));
+    s.run_to(Duration::from_secs(3));
+    assert!(s.core.applied().unwrap().on_station);
+    let got = s.edge_sends(&level_param::set_level((ME, AGENT_COMPONENT), lvl(70)));
+    let now = applied(&got);
+    assert_eq!(now.len(), 1, "{got:?}");
+    let now = now[0].as_ref().unwrap();
+    assert_eq!(now.assignment.level, Some(lvl(70)));
+    assert!(now.on_station, "a level change does not fly the UAV");
+    assert!(near(now.assignment.position, Point::new(10.0, 0.0)));
+    assert_eq!(level_values(&got), vec![Some(lvl(70))]);
+    assert!(got.iter().any(
+        |a| matches!(a, Action::Event { name: "level_changed", data } if data["from"] == 40 && data["to"] == 70)
+    ));
+    // The same value again: answered, nothing re-applied.
+    let again = s.edge_sends(&level_param::set_level((ME, AGENT_COMPONENT), lvl(70)));
+    assert!(applied(&again).is_empty());
+    assert_eq!(level_values(&again), vec![Some(lvl(70))]);
+    // A read by name reports it.
+    let read = MavMessage::PARAM_REQUEST_READ(mavlink::dialects::common::PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: ME,
+        target_component: AGENT_COMPONENT,
+        param_id: level_param::LEVEL_PARAM.into(),
+    });
+    assert_eq!(level_values(&s.edge_sends(&read)), vec![Some(lvl(70))]);
+}
+
+#[test]
+fn a_bad_a2_level_or_one_for_a_relay_is_refused_with_the_value_in_force() {
+    let mut s = Sim::new(false);
+    s.run_to(Duration::ZERO);
+    // No assignment yet: no level, answered 0.
+    let got = s.edge_sends(&level_param::set_level((ME, AGENT_COMPONENT), lvl(5)));
+    assert!(applied(&got).is_empty());
+    assert_eq!(level_values(&got), vec![None]);
+    assert_eq!(s.upload(&items(&assignment(0.0, 40))), Ok(()));
+    let mut bad = level_param::set_level((ME, AGENT_COMPONENT), lvl(5));
+    if let MavMessage::PARAM_SET(p) = &mut bad {
+        p.param_value = 0.5;
+    }
+    let got = s.edge_sends(&bad);
+    assert!(applied(&got).is_empty(), "{got:?}");
+    assert_eq!(level_values(&got), vec![Some(lvl(40))]);
+    // Addressed to another UAV: not answered, not applied.
+    let other = s.edge_sends(&level_param::set_level((ME + 1, AGENT_COMPONENT), lvl(5)));
+    assert!(other.is_empty(), "{other:?}");
+    assert_eq!(s.core.level(), Some(lvl(40)));
+}
+
+#[test]
+fn the_uplink_measurement_is_reported_at_one_hertz_once_set() {
+    let mut s = Sim::new(false);
+    let is_report = |m: &MavMessage| level_param::parse_link_report(m).is_some();
+    assert_eq!(count(&s.run_to(Duration::from_secs(3)), is_report), 0);
+    let v = LinkValues {
+        goodput_bytes_per_s: Some(600_000.0),
+        queueing_delay_s: Some(0.02),
+        queued: 3,
+    };
+    s.core.set_link(v);
+    let got = s.run_to(Duration::from_millis(7_100));
+    // Battery ticks at 4, 5, 6 and 7 s.
+    assert_eq!(count(&got, is_report), 4);
+    let first = got
+        .iter()
+        .find_map(|a| match a {
+            Action::ToEdge { msg, .. } => level_param::parse_link_report(msg),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(first.queued, 3);
+    assert!((first.goodput_bytes_per_s.unwrap() - 600_000.0).abs() < 1.0);
+}

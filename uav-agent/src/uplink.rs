@@ -103,17 +103,36 @@ type Conn = Box<dyn AsyncWrite + Unpin + Send>;
 /// done with the bytes before it.
 pub const NOTSENT_LOWAT: u32 = 16 * 1024;
 
+/// Bytes in `fd`'s TCP send queue, sent or not, not yet acknowledged
+/// (`SIOCOUTQ`); 0 when it cannot be read.
+fn send_queue_bytes(fd: std::os::fd::RawFd) -> u64 {
+    let mut n: libc::c_int = 0;
+    // SAFETY: `fd` is the socket of the connection the caller holds open,
+    // and SIOCOUTQ (= TIOCOUTQ on Linux) writes one c_int through the
+    // pointer, which points at `n`.
+    #[allow(unsafe_code)]
+    let r = unsafe { libc::ioctl(fd, libc::TIOCOUTQ, &mut n as *mut libc::c_int) };
+    if r == 0 { n.max(0) as u64 } else { 0 }
+}
+
 /// Connects to `target` (and, with TLS, authenticates it as `hop`).
-async fn connect(target: &str, hop: NextHop, tls: Option<&TcpTls>) -> std::io::Result<Conn> {
+async fn connect(
+    target: &str,
+    hop: NextHop,
+    tls: Option<&TcpTls>,
+) -> std::io::Result<(Conn, std::os::fd::RawFd)> {
+    use std::os::fd::AsRawFd;
     let s = TcpStream::connect(target).await?;
+    let fd = s.as_raw_fd();
     let _ = s.set_nodelay(true);
     if let Err(e) = socket2::SockRef::from(&s).set_tcp_notsent_lowat(NOTSENT_LOWAT) {
         debug!(error = %e, "TCP_NOTSENT_LOWAT not set");
     }
-    Ok(match tls {
+    let conn: Conn = match tls {
         None => Box::new(s),
         Some(t) => Box::new(t.connect(s, Identity::from(hop)).await?),
-    })
+    };
+    Ok((conn, fd))
 }
 
 /// Tasks the channel in front of the uplink holds while the policy is
@@ -137,6 +156,8 @@ pub async fn run(
 ) {
     let mut policy = UplinkPolicy::new(cfg.deadline_us, cfg.queue, cfg.hopeless_drop);
     let mut conn: Option<Conn> = None;
+    // The socket under `conn` (TLS included), for its send queue.
+    let mut conn_fd: Option<std::os::fd::RawFd> = None;
     let Upstream {
         addr: mut target,
         mut hop,
@@ -148,7 +169,8 @@ pub async fn run(
     let mut open = true;
     'tasks: loop {
         intake(&mut rx, &mut policy, &mut open);
-        let task = match policy.next(now_us()) {
+        let ahead = conn_fd.map_or(0, send_queue_bytes);
+        let task = match policy.next_behind(now_us(), ahead) {
             Next::Send(t) => t,
             Next::Drop(t, reason) => {
                 stats.drop_task(reason, Some(t.origin));
@@ -175,6 +197,7 @@ pub async fn run(
             let next = upstream.borrow_and_update().clone();
             if next.addr != target {
                 info!(from = %target, to = %next.addr, "next hop changed");
+                conn_fd = None;
                 if let Some(mut s) = conn.take() {
                     let _ = timeout(Duration::from_millis(200), s.shutdown()).await;
                 }
@@ -195,10 +218,11 @@ pub async fn run(
                 )
                 .await
                 {
-                    Ok(Ok(s)) => {
+                    Ok(Ok((s, fd))) => {
                         info!(upstream = %target, tls = cfg.tls.is_some(), "connected to next hop");
                         backoff.reset();
                         conn = Some(s);
+                        conn_fd = Some(fd);
                     }
                     Ok(Err(e)) => {
                         let d = backoff.next_delay();
@@ -238,7 +262,13 @@ pub async fn run(
                 tokio::select! {
                     r = &mut send => break Some(r),
                     t = rx.recv(), if open && policy.has_room() => match t {
-                        Some(t) => policy.push(t, now_us()),
+                        Some(t) => {
+                            policy.push(t, now_us());
+                            // A write stuck behind a cut link must not
+                            // leave the stats (and the edge's A2_LINK
+                            // report) saying the queue is empty.
+                            publish(&stats, &mut policy);
+                        }
                         None => open = false,
                     },
                     () = sleep_until(hard_stop) => break None,
@@ -255,6 +285,7 @@ pub async fn run(
                     warn!(upstream = %target, error = %e, "lost the next hop; reconnecting");
                     stats.update(|s| s.reconnects += 1);
                     conn = None;
+                    conn_fd = None;
                 }
                 None => {
                     stats.drop_task(DropReason::Shutdown, Some(task.origin));

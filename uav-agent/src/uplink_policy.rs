@@ -12,6 +12,16 @@
 //!   its bytes (`hopeless`): sending it would spend airtime on a task that
 //!   cannot arrive in time, at the cost of one that still can.
 //!
+//! Bytes the transport still holds ahead of the task (TCP: the socket's
+//! send queue, unsent and unacknowledged, which a write's completion does
+//! not wait for) count in the time the task needs ([`UplinkPolicy::next_behind`]):
+//! measured on the testbed, leaving them out let tasks through that then
+//! arrived after Δ behind a cut trunk (docs/closed-loop.md). Counting the
+//! unacknowledged bytes in full is conservative by at most one window in
+//! flight (some of them have arrived already). The QUIC uplink passes 0:
+//! its send ends when the peer acknowledged the stream, and the streams it
+//! keeps in flight at once are not counted.
+//!
 //! The hopeless rule needs a rate, so it never fires before the hop has
 //! carried something, and it can be switched off (`hopeless_drop = false`)
 //! to measure what it is worth. It judges this hop only: the hops after
@@ -19,10 +29,12 @@
 //! rule drops nothing that could arrive on time.
 //!
 //! [`LinkMeter`] is the link measurement. A transport reports each task's
-//! send as (bytes, start, end): for TCP the end is when the last byte left
-//! the socket's unsent queue (the uplink sets `TCP_NOTSENT_LOWAT`, so a
-//! write completes when the kernel has little left to send), for QUIC when
-//! the peer acknowledged the whole stream. The rate is bytes over *busy*
+//! send as (bytes, start, end): for TCP the end is when the write completed
+//! (the uplink sets `TCP_NOTSENT_LOWAT`, so the kernel then holds at most
+//! 16 KiB unsent, besides what is in flight unacknowledged), for QUIC when
+//! the peer acknowledged the whole stream. Queueing delay counts the tasks
+//! that began sending only: tasks dropped `expired` or `hopeless` waited
+//! longer, so under overload it reads low (the queue length does not). The rate is bytes over *busy*
 //! time in a sliding window: the union of the send intervals, so an idle
 //! link reads its capacity when last used, not the (lower) demand.
 //!
@@ -141,8 +153,16 @@ impl UplinkPolicy {
         });
     }
 
-    /// The next thing to do at `now_us`.
+    /// The next thing to do at `now_us`, with nothing ahead of it in the
+    /// transport.
     pub fn next(&mut self, now_us: u64) -> Next {
+        self.next_behind(now_us, 0)
+    }
+
+    /// The next thing to do at `now_us` when the transport still holds
+    /// `ahead_bytes` that will go out before the task's: the hopeless rule
+    /// counts them in the time the task needs.
+    pub fn next_behind(&mut self, now_us: u64, ahead_bytes: u64) -> Next {
         let Some(w) = self.queue.pop() else {
             return Next::Idle;
         };
@@ -152,7 +172,8 @@ impl UplinkPolicy {
         }
         if self.hopeless_drop {
             let slack = w.deadline_us.saturating_sub(now_us);
-            if let Some(need) = self.meter.transfer_us(w.task.frame.len()) {
+            let bytes = w.task.frame.len().saturating_add(ahead_bytes as usize);
+            if let Some(need) = self.meter.transfer_us(bytes) {
                 if need > slack {
                     return Next::Drop(w.task, DropReason::Hopeless);
                 }
@@ -348,6 +369,24 @@ mod tests {
             sends(&mut p, DELTA + 1),
             vec![(1, Some(DropReason::Expired)), (2, None)]
         );
+    }
+
+    #[test]
+    fn bytes_still_in_the_transport_count_in_the_time_a_task_needs() {
+        let mut p = UplinkPolicy::new(DELTA, 8, true);
+        // 1 MB/s; a 50 kB task with 100 ms of slack: 50 ms alone.
+        p.sent(100_000, 0, 100_000);
+        p.push(task(1, 100_000, 50_000), 100_000);
+        match p.next_behind(100_000, 40_000) {
+            Next::Send(t) => assert_eq!(t.origin, 1, "90 ms fit in 100"),
+            other => panic!("{other:?}"),
+        }
+        // Behind 60 kB still queued in the socket it needs 110 ms.
+        p.push(task(2, 100_000, 50_000), 100_000);
+        match p.next_behind(100_000, 60_000) {
+            Next::Drop(t, DropReason::Hopeless) => assert_eq!(t.origin, 2),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

@@ -94,6 +94,11 @@ impl ClosedLoop {
         self.ctl.budget(u32::from(uav))
     }
 
+    /// The level the loop last sent `uav` (or the plan's).
+    pub fn level(&self, uav: u8) -> Option<a2uav_common::CompressionLevel> {
+        self.ctl.level(u32::from(uav))
+    }
+
     /// Level changes so far under the formation in force.
     pub fn changes(&self) -> u64 {
         self.ctl.changes()

@@ -75,6 +75,11 @@ pub enum ControlEvent {
         uav: u8,
         values: a2uav_common::mav::level_param::LinkValues,
     },
+    /// A level set was never echoed (after every resend).
+    LevelUnconfirmed {
+        uav: u8,
+        level: a2uav_common::CompressionLevel,
+    },
 }
 
 fn now() -> Now {
@@ -225,6 +230,11 @@ impl Control {
                 Action::LinkReport { uav, values } => {
                     if let Some(tx) = &self.events {
                         let _ = tx.send(ControlEvent::LinkReport { uav, values });
+                    }
+                }
+                Action::LevelUnconfirmed { uav, level } => {
+                    if let Some(tx) = &self.events {
+                        let _ = tx.send(ControlEvent::LevelUnconfirmed { uav, level });
                     }
                 }
             }

@@ -169,6 +169,8 @@ pub enum Action {
     },
     /// UAV `uav`'s uplink measured this (its `A2_LINK` report).
     LinkReport { uav: u8, values: LinkValues },
+    /// `level` was sent `LEVEL_TRIES` times and never echoed.
+    LevelUnconfirmed { uav: u8, level: CompressionLevel },
 }
 
 /// A level on its way to a watcher.
@@ -716,12 +718,14 @@ impl FleetController {
                 continue;
             };
             if s.sent >= LEVEL_TRIES {
-                let (level, sent) = (s.level.get(), s.sent);
+                let (level, sent) = (s.level, s.sent);
                 self.level_sets.remove(&uav);
                 self.event(
                     "level_unconfirmed",
-                    json!({ "uav": uav, "level": level, "sends": sent }),
+                    json!({ "uav": uav, "level": level.get(), "sends": sent }),
                 );
+                self.actions
+                    .push_back(Action::LevelUnconfirmed { uav, level });
             } else {
                 s.sent += 1;
                 s.next_at = t + LEVEL_RETRY;

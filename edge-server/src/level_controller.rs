@@ -273,7 +273,22 @@ impl LevelController {
                 profile,
             });
         }
-        Ok(Self::new(cfg, m.fps, watchers, &capacity))
+        let mut c = Self::new(cfg, m.fps, watchers, &capacity);
+        // The formation's own levels are what the watchers fly with and the
+        // ceiling, whichever planner (or operator) set them; Alg. 2's split
+        // of the capacities is only the fallback for a watcher without one.
+        for u in f.uavs.iter().filter(|u| u.role == Role::Watch) {
+            if let (Some(l), true) = (u.level, c.levels.contains_key(&u.id)) {
+                c.levels.insert(u.id, l);
+                c.planned.insert(u.id, l);
+            }
+        }
+        Ok(c)
+    }
+
+    /// The level the controller last sent `uav` (or the plan's).
+    pub fn level(&self, uav: u32) -> Option<CompressionLevel> {
+        self.levels.get(&uav).copied()
     }
 
     /// Every watcher's current level.
@@ -295,6 +310,11 @@ impl LevelController {
     /// A report of `link` at `now_us`; degrades at once when it shows
     /// congestion.
     pub fn report(&mut self, link: LinkId, r: LinkReport, now_us: u64) -> Vec<LevelChange> {
+        // A link outside the plan (an idle UAV's, a stale tree's) says
+        // nothing about the watchers' paths.
+        if !self.links.contains_key(&link) {
+            return Vec::new();
+        }
         let limit_us = (self.cfg.deadline_us as f64 * self.cfg.delay_fraction) as u64;
         let congested =
             r.queued >= self.cfg.queue_tasks || r.queueing_delay_us.is_some_and(|d| d > limit_us);
@@ -308,7 +328,8 @@ impl LevelController {
                 self.quiet_now_us = (self.quiet_now_us * 2).min(self.cfg.max_quiet_us);
             }
         }
-        let (Some(rate), Some(l)) = (r.goodput_bytes_per_s, self.links.get_mut(&link)) else {
+        let rate = r.goodput_bytes_per_s.filter(|g| g.is_finite() && *g > 0.0);
+        let (Some(rate), Some(l)) = (rate, self.links.get_mut(&link)) else {
             return Vec::new();
         };
         let budget = (self.cfg.headroom * rate).min(l.capacity);
@@ -345,7 +366,9 @@ impl LevelController {
             for l in self.links.values_mut() {
                 if let Some(b) = l.budget {
                     let next = b * self.cfg.probe_gain;
-                    l.budget = (next < l.capacity).then_some(next);
+                    // A budget that does not grow (0) goes back to the
+                    // capacity, so the loop ends.
+                    l.budget = (next < l.capacity && next > b).then_some(next);
                     raised = true;
                 }
             }

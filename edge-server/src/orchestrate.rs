@@ -761,6 +761,18 @@ async fn keep_formation(
                     follow_levels(ctl, l, &plan, &m.q, Some((uav, values))).await?;
                 }
             }
+            ControlEvent::LevelUnconfirmed { uav, level } => {
+                // Still the level the loop wants, and the UAV still heard
+                // (a lost one is the repair's business): send it again.
+                let alive = control::alive(&ctl.fleet).contains(&uav);
+                if alive && levels.as_ref().and_then(|l| l.level(uav)) == Some(level) {
+                    warn!(uav, %level, "level never confirmed; sending it again");
+                    ctl.requests
+                        .send(control::Request::SetLevels(vec![(uav, level)]))
+                        .await
+                        .map_err(|_| OrchestrateError::Plan("control plane stopped".into()))?;
+                }
+            }
             ControlEvent::Rejoined { uav } => {
                 // Back in the mission's fleet as an idle UAV.
                 let Some(spec) = m.mission.uavs.iter().find(|u| u.id == u32::from(uav)) else {

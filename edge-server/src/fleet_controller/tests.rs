@@ -793,6 +793,14 @@ fn a_level_is_sent_again_until_its_value_is_echoed_and_given_up_after_five_sends
     let gave_up = s.events("level_unconfirmed");
     assert_eq!(gave_up.len(), 1, "{gave_up:?}");
     assert_eq!(gave_up[0]["uav"], 4);
+    assert!(
+        s.actions.iter().any(|a| *a
+            == Action::LevelUnconfirmed {
+                uav: 4,
+                level: lvl(50)
+            }),
+        "the caller hears it too"
+    );
 }
 
 #[test]

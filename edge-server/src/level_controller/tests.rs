@@ -347,3 +347,53 @@ fn thresholds_that_cannot_work_are_refused_by_name() {
         assert!(e.starts_with(&format!("{field}: expected")), "{e}");
     }
 }
+
+#[test]
+fn a_report_of_zero_goodput_or_an_unknown_link_changes_nothing_and_probing_ends() {
+    let mut c = one_watcher();
+    let jam = LinkReport {
+        goodput_bytes_per_s: Some(0.0),
+        queueing_delay_us: Some(400_000),
+        queued: 10,
+    };
+    assert!(c.report(1, jam, 1_000_000).is_empty());
+    assert_eq!(c.budget(1), None, "no budget from a rate of 0");
+    // A link the plan does not have is not congestion either.
+    let real = LinkReport {
+        goodput_bytes_per_s: Some(10_000.0),
+        ..jam
+    };
+    assert!(c.report(77, real, 2_000_000).is_empty());
+    // Probing from any state returns (the loop ends).
+    for t in (10..200).map(|s| s * 1_000_000) {
+        let _ = c.tick(t);
+    }
+}
+
+#[test]
+fn the_formations_own_levels_are_the_start_and_the_ceiling() {
+    let q = test_q();
+    let m = Mission::random(3, 20, 3, &["maritime".to_string()]);
+    let mut f = plan(PlannerKind::Greedy, &m, &q).unwrap();
+    // An operator (or another planner) gave a watcher a lower quality.
+    let w = f
+        .uavs
+        .iter_mut()
+        .find(|u| u.role == Role::Watch)
+        .expect("a watcher");
+    w.level = Some(CompressionLevel::new(90).unwrap());
+    let id = w.id;
+    let mut c =
+        LevelController::from_plan(ControllerConfig::for_deadline(DELTA), &f, &m, &q).unwrap();
+    assert_eq!(c.level(id), Some(CompressionLevel::new(90).unwrap()));
+    // Quiet links for minutes: never above the formation's level.
+    for t in (1..300).map(|s| s * 1_000_000) {
+        for ch in c.tick(t) {
+            assert!(
+                ch.uav != id || ch.level >= CompressionLevel::new(90).unwrap(),
+                "{ch:?}"
+            );
+        }
+    }
+    assert_eq!(c.level(id), Some(CompressionLevel::new(90).unwrap()));
+}

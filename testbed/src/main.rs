@@ -7,6 +7,7 @@
 //! binaries run inside ([`run`]). The namespaces are removed on exit, on
 //! failure and on Ctrl-C / SIGTERM. Needs root. See docs/closed-loop.md.
 
+mod phases;
 mod run;
 mod schedule;
 mod topology;
@@ -26,12 +27,21 @@ struct Cli {
     /// config/fleet-loopback.toml.
     #[arg(long)]
     fleet: PathBuf,
+    /// Plan this mission and steer the fleet over MAVLink (the edge's
+    /// `serve --mission`; the fleet needs [mavlink], e.g.
+    /// config/fleet-mavlink.toml with config/mission-loopback.toml). The
+    /// network is the planned tree, plus an unshaped control link per UAV.
+    #[arg(long, requires = "qtable")]
+    mission: Option<PathBuf>,
+    /// Q table for --mission (`a2uav-edge analyze … --out FILE`).
+    #[arg(long, requires = "mission")]
+    qtable: Option<PathBuf>,
     /// Schedule TOML: `[[step]]` with at_s, link ("all" or a UAV id),
     /// rate_bytes_per_s, loss (0..1).
     #[arg(long)]
     schedule: PathBuf,
     /// open: the plan's levels throughout; closed: the edge's level
-    /// controller (refused until it is wired to the daemons).
+    /// controller follows the measured links (needs --mission).
     #[arg(long, value_enum, default_value = "open")]
     control: run::Control,
     /// Every UAV's uplink transport.
@@ -56,6 +66,10 @@ struct Cli {
     /// The agents drop tasks their hop cannot carry in time.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set, value_name = "true|false")]
     hopeless_drop: bool,
+    /// TCP congestion control in every namespace (Linux's default; the
+    /// host's may differ, e.g. bbr).
+    #[arg(long, default_value = topology::DEFAULT_TCP_CC, value_parser = ["cubic", "reno", "bbr"])]
+    tcp_cc: String,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -75,6 +89,8 @@ fn main() -> ExitCode {
     });
     let args = run::Args {
         fleet: cli.fleet,
+        mission: cli.mission,
+        qtable: cli.qtable,
         schedule: cli.schedule,
         control: cli.control,
         transport: match cli.transport {
@@ -87,6 +103,7 @@ fn main() -> ExitCode {
         edge_config: cli.edge_config,
         agent_config: cli.agent_config,
         hopeless_drop: cli.hopeless_drop,
+        tcp_cc: cli.tcp_cc,
     };
     let rt = match tokio::runtime::Runtime::new() {
         Ok(rt) => rt,
@@ -97,8 +114,12 @@ fn main() -> ExitCode {
     };
     let r = rt.block_on(async {
         tokio::select! {
-            r = run::run(args) => r.map(Some),
+            // The signal first: its handlers are installed before the run
+            // starts building anything (a SIGINT during the synchronous
+            // setup must not kill the process with the namespaces up).
+            biased;
             () = a2uav_common::daemon::shutdown_signal() => Ok(None),
+            r = run::run(args) => r.map(Some),
         }
     });
     match r {

@@ -11,7 +11,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use a2uav_common::fleet::{CertsSection, Fleet, Transport};
-use a2uav_common::planning::vocabulary::NextHop;
+use a2uav_common::planning::formation::Formation;
+use a2uav_common::planning::vocabulary::{NextHop, Role};
 use anyhow::{Context, bail};
 use serde::Serialize;
 use serde_json::Value;
@@ -20,8 +21,12 @@ use tokio::process::{Child, Command};
 use tokio::sync::Notify;
 use tracing::{info, warn};
 
+use crate::phases::{Phase, Task, phases};
 use crate::schedule::{Schedule, Setting, Timeline};
 use crate::topology::{Node, Topology};
+
+/// The edge's task queue in the testbed (see where it is passed).
+const EDGE_QUEUE: usize = 8192;
 
 /// Whether the watchers' levels follow the links.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -29,8 +34,8 @@ use crate::topology::{Node, Topology};
 pub enum Control {
     /// The plan's levels for the whole run.
     Open,
-    /// The edge's level controller adjusts them (not yet wired to the
-    /// daemons: refused before anything starts).
+    /// The edge's level controller adjusts them (`serve --mission
+    /// --closed-loop`; needs `--mission`).
     Closed,
 }
 
@@ -38,6 +43,11 @@ pub enum Control {
 #[derive(Clone, Debug)]
 pub struct Args {
     pub fleet: PathBuf,
+    /// Plan this mission and steer the fleet over MAVLink (`serve
+    /// --mission`); `None`: the fleet file's static tree.
+    pub mission: Option<PathBuf>,
+    /// The Q table `serve --mission` plans with.
+    pub qtable: Option<PathBuf>,
     pub schedule: PathBuf,
     pub control: Control,
     pub transport: Transport,
@@ -47,12 +57,15 @@ pub struct Args {
     pub edge_config: PathBuf,
     pub agent_config: PathBuf,
     pub hopeless_drop: bool,
+    /// TCP congestion control in the namespaces.
+    pub tcp_cc: String,
 }
 
 /// What the run did: written to `OUT/testbed.json`.
 #[derive(Debug, Serialize)]
 pub struct Summary {
     pub transport: Transport,
+    pub tcp_cc: String,
     pub control: Control,
     pub hopeless_drop: bool,
     pub tasks_per_watcher: u64,
@@ -60,6 +73,13 @@ pub struct Summary {
     pub initial: BTreeMap<u32, Applied>,
     /// Schedule changes as applied: seconds after streaming began.
     pub applied: Vec<(f64, u32, Applied)>,
+    /// The run cut at the schedule's step times ([`crate::phases`]).
+    pub phases: Vec<Phase>,
+    /// The formation the edge planned and pushed (`--mission`).
+    pub formation: Option<Value>,
+    /// The edge's `level_changed` events (closed loop), each with
+    /// `at_s`, seconds after streaming began.
+    pub level_changes: Vec<Value>,
     /// Each agent's final stats event.
     pub agents: BTreeMap<u32, Value>,
     /// The edge's report (`OUT/report.json`).
@@ -134,6 +154,23 @@ struct Network {
 
 impl Network {
     fn build(topo: Topology) -> anyhow::Result<Self> {
+        // Never tear down what another run built: refuse before owning it.
+        let out = std::process::Command::new("ip")
+            .args(["netns", "list"])
+            .output()
+            .context("cannot run `ip netns list`")?;
+        let listed = String::from_utf8_lossy(&out.stdout).into_owned();
+        for n in topo.nodes() {
+            let name = topo.netns(n);
+            if listed
+                .lines()
+                .any(|l| l.split_whitespace().next() == Some(name.as_str()))
+            {
+                bail!(
+                    "network namespace {name} exists already (another testbed run?); remove it with `ip netns del {name}`"
+                );
+            }
+        }
         let n = Self { topo };
         for c in n.topo.setup() {
             run_cmd(&c, None)?;
@@ -201,6 +238,8 @@ struct Daemon {
     child: Child,
     events: Arc<Mutex<Vec<Value>>>,
     seen: Arc<Notify>,
+    /// The reader reached the end of the daemon's stdout.
+    eof: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl Daemon {
@@ -226,18 +265,24 @@ impl Daemon {
         let stdout = child.stdout.take().context("no stdout")?;
         let mut file = std::fs::File::create(out.join(format!("{name}.out")))?;
         let (ev, n) = (events.clone(), seen.clone());
+        let eof = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let done = eof.clone();
         tokio::spawn(async move {
             use std::io::Write;
             let mut lines = BufReader::new(stdout).lines();
             while let Ok(Some(l)) = lines.next_line().await {
                 let _ = writeln!(file, "{l}");
-                if let Ok(v) = serde_json::from_str::<Value>(&l) {
+                if let Ok(mut v) = serde_json::from_str::<Value>(&l) {
+                    if let Value::Object(m) = &mut v {
+                        m.insert("_rx_us".into(), a2uav_common::clock::now_us().into());
+                    }
                     ev.lock()
                         .unwrap_or_else(std::sync::PoisonError::into_inner)
                         .push(v);
                     n.notify_waiters();
                 }
             }
+            done.store(true, std::sync::atomic::Ordering::SeqCst);
             n.notify_waiters();
         });
         Ok(Self {
@@ -245,7 +290,18 @@ impl Daemon {
             child,
             events,
             seen,
+            eof,
         })
+    }
+
+    fn all(&self, event: &str) -> Vec<Value> {
+        self.events
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .iter()
+            .filter(|v| v["event"] == event)
+            .cloned()
+            .collect()
     }
 
     fn find(&self, event: &str) -> Option<Value> {
@@ -262,16 +318,19 @@ impl Daemon {
         let until = tokio::time::Instant::now() + within;
         loop {
             let notified = self.seen.notified();
+            // Read before searching: once it is set, every line is in.
+            let ended = self.eof.load(std::sync::atomic::Ordering::SeqCst);
             if let Some(v) = self.find(event) {
                 return Ok(v);
             }
-            if let Some(st) = self.child.try_wait()? {
-                // Its last lines may still be in the pipe.
-                tokio::time::sleep(Duration::from_millis(50)).await;
-                if let Some(v) = self.find(event) {
-                    return Ok(v);
-                }
-                bail!("{} exited ({st}) before `{event}`; see its .log", self.name);
+            if ended {
+                // Everything it wrote has been read.
+                let st = self.child.try_wait()?.map(|s| s.to_string());
+                bail!(
+                    "{} closed its output ({}) before `{event}`; see its .log",
+                    self.name,
+                    st.unwrap_or_else(|| "still running".into())
+                );
             }
             tokio::select! {
                 () = notified => {}
@@ -320,56 +379,172 @@ fn testbed_fleet(
     let dir = certs.or_else(|| fleet.certs_dir(fleet_path));
     f.quic = None;
     f.certs = dir.map(|dir| CertsSection { dir });
+    if let Some(m) = f.mavlink.as_mut() {
+        m.edge = format!("{}:14550", Topology::control_addr());
+        if let Some(k) = m.signing_key_file.as_mut() {
+            if k.is_relative() {
+                *k = fleet_path.parent().unwrap_or(Path::new(".")).join(&*k);
+            }
+        }
+    }
     f
+}
+
+/// The data tree of a formation: each active UAV → its next hop.
+fn tree_of(f: &Formation) -> BTreeMap<u32, Node> {
+    f.uavs
+        .iter()
+        .filter(|u| u.role != Role::Idle)
+        .filter_map(|u| {
+            Some((
+                u.id,
+                match u.next_hop? {
+                    NextHop::Edge => Node::Edge,
+                    NextHop::Uav(j) => Node::Uav(j),
+                },
+            ))
+        })
+        .collect()
+}
+
+/// Every task outcome in the edge's mission record; with `completion`,
+/// a task's time is its end of inference instead of its arrival.
+fn read_tasks(record: &Path, completion: bool) -> anyhow::Result<Vec<Task>> {
+    let db =
+        rusqlite::Connection::open_with_flags(record, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .with_context(|| format!("cannot open the edge's record {}", record.display()))?;
+    let mut q = db.prepare(
+        "SELECT created_us, arrival_us, completion_us, predicted, ground_truth FROM tasks",
+    )?;
+    let rows = q.query_map([], |r| {
+        let (c, a, e): (i64, i64, i64) = (r.get(0)?, r.get(1)?, r.get(2)?);
+        let (p, g): (Option<i64>, Option<i64>) = (r.get(3)?, r.get(4)?);
+        Ok(Task {
+            created_us: c.max(0) as u64,
+            arrival_us: if completion { e } else { a }.max(0) as u64,
+            correct: p.zip(g).map(|(p, g)| p == g),
+        })
+    })?;
+    Ok(rows.collect::<Result<_, _>>()?)
 }
 
 /// Runs one testbed mission (see the crate doc).
 pub async fn run(a: Args) -> anyhow::Result<Summary> {
     // Every check before anything is built.
-    if a.control == Control::Closed {
+    if a.control == Control::Closed && a.mission.is_none() {
         bail!(
-            "--control closed: the edge does not run the level controller yet (edge-server/src/level_controller.rs is built and tested, its MAVLink side is not); use --control open"
+            "--control closed needs --mission: the level controller runs in the edge's `serve --mission` (a fleet planned and steered over MAVLink), e.g. --fleet config/fleet-mavlink.toml --mission config/mission-loopback.toml --qtable Q"
         );
     }
     let schedule = Schedule::load(&a.schedule)?;
     let fleet: Fleet = a2uav_common::config::load_toml(&a.fleet)?;
-    if fleet.mavlink.is_some() {
-        bail!(
-            "{}: has [mavlink]; the testbed runs fleets whose tree is the fleet file's (next_hop of each UAV), such as config/fleet-loopback.toml",
+    match (&a.mission, fleet.mavlink.is_some()) {
+        (None, true) => bail!(
+            "{}: has [mavlink]; without --mission the testbed runs fleets whose tree is the fleet file's (next_hop of each UAV), such as config/fleet-loopback.toml",
             a.fleet.display()
-        );
+        ),
+        (Some(_), false) => bail!(
+            "{}: --mission needs a fleet with [mavlink] (its plan comes over MAVLink), such as config/fleet-mavlink.toml",
+            a.fleet.display()
+        ),
+        _ => {}
     }
-    let links: BTreeMap<u32, Node> = fleet
-        .uavs
-        .iter()
-        .map(|u| {
-            (
-                u.id,
-                match u.next_hop {
-                    NextHop::Edge => Node::Edge,
-                    NextHop::Uav(j) => Node::Uav(j),
-                },
-            )
-        })
-        .collect();
+    // Every value and link id checked before anything runs; with a
+    // mission the links are checked again against the planned tree.
+    let fleet_ids: Vec<u32> = fleet.uavs.iter().map(|u| u.id).collect();
+    schedule.resolve(&a.schedule, &fleet_ids)?;
+    let planned = match &a.mission {
+        Some(m) => {
+            let q = a.qtable.as_ref().context(
+                "--mission needs --qtable FILE (a2uav-edge analyze … --out FILE makes one)",
+            )?;
+            if !q.is_file() {
+                bail!(
+                    "--qtable {}: no such file (a2uav-edge analyze … --out FILE makes one)",
+                    q.display()
+                );
+            }
+            Some((m.clone(), q.clone()))
+        }
+        None => None,
+    };
+    let edge_bin = a.bin_dir.join("a2uav-edge");
+    // Static: the fleet file's tree. Planned: the tree `a2uav-edge plan`
+    // makes of the mission (the edge's `serve --mission` plans the same,
+    // which is checked once it has).
+    let (links, idle, formation) = match &planned {
+        None => {
+            let links: BTreeMap<u32, Node> = fleet
+                .uavs
+                .iter()
+                .map(|u| {
+                    (
+                        u.id,
+                        match u.next_hop {
+                            NextHop::Edge => Node::Edge,
+                            NextHop::Uav(j) => Node::Uav(j),
+                        },
+                    )
+                })
+                .collect();
+            (links, Vec::new(), None)
+        }
+        Some((m, q)) => {
+            preflight(&a.bin_dir)?;
+            std::fs::create_dir_all(&a.out)
+                .with_context(|| format!("cannot create {}", a.out.display()))?;
+            let plan = a.out.join("plan.json");
+            let st = std::process::Command::new(&edge_bin)
+                .args(["plan", "--mission"])
+                .arg(m)
+                .arg("--qtable")
+                .arg(q)
+                .arg("--out")
+                .arg(&plan)
+                .stdout(Stdio::null())
+                .status()
+                .context("cannot run a2uav-edge plan")?;
+            if !st.success() {
+                bail!("a2uav-edge plan --mission {} failed", m.display());
+            }
+            let f: Formation = serde_json::from_str(&std::fs::read_to_string(&plan)?)
+                .with_context(|| format!("{}: not a formation", plan.display()))?;
+            let links = tree_of(&f);
+            let idle: Vec<u32> = fleet
+                .uavs
+                .iter()
+                .map(|u| u.id)
+                .filter(|id| {
+                    !links.contains_key(id) && !links.values().any(|p| *p == Node::Uav(*id))
+                })
+                .collect();
+            (links, idle, Some(f))
+        }
+    };
     let ids: Vec<u32> = links.keys().copied().collect();
     let timeline: Timeline = schedule.resolve(&a.schedule, &ids)?;
-    preflight(&a.bin_dir)?;
+    if planned.is_none() {
+        preflight(&a.bin_dir)?;
+    }
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     let out = std::fs::canonicalize(&a.out)?;
 
     // Certificates for QUIC (and TLS on TCP when the fleet asks for it
     // without a folder of its own).
-    let edge_bin = a.bin_dir.join("a2uav-edge");
     let needs_certs = a.transport == Transport::Quic || fleet.tcp_tls();
-    let certs = if needs_certs && fleet.certs_dir(&a.fleet).is_none() {
+    let has_certs = fleet
+        .certs_dir(&a.fleet)
+        .is_some_and(|d| d.join("ca.pem").is_file());
+    let certs = if needs_certs && !has_certs {
         let dir = out.join("certs");
         if !dir.join("ca.pem").exists() {
             let mut cmds = vec![vec!["certs".to_string(), "init".into()]];
             cmds.extend(
-                ids.iter()
-                    .map(|i| vec!["certs".into(), "issue".into(), i.to_string()]),
+                fleet
+                    .uavs
+                    .iter()
+                    .map(|u| vec!["certs".into(), "issue".into(), u.id.to_string()]),
             );
             for c in cmds {
                 let st = std::process::Command::new(&edge_bin)
@@ -391,8 +566,13 @@ pub async fn run(a: Args) -> anyhow::Result<Summary> {
     let fleet_file = out.join("fleet.toml");
     std::fs::write(&fleet_file, toml::to_string(&tb_fleet)?)?;
 
-    let tag = format!("{}", std::process::id() % 100_000);
-    let topo = Topology::new(&tag, links);
+    let tag = std::process::id().to_string();
+    let topo = Topology::new(&tag, links.clone()).with_tcp_cc(&a.tcp_cc);
+    let topo = if planned.is_some() {
+        topo.with_control(idle)
+    } else {
+        topo
+    };
     let net = Network::build(topo.clone())?;
     net.set(&timeline.initial)?;
     info!(
@@ -402,23 +582,49 @@ pub async fn run(a: Args) -> anyhow::Result<Summary> {
     );
 
     let report = out.join("report.json");
-    let mut edge = Daemon::spawn(
-        "edge",
-        &topo.netns(Node::Edge),
-        &edge_bin,
-        &[
-            "serve".into(),
-            "--config".into(),
-            a.edge_config.display().to_string(),
-            "--fleet".into(),
-            fleet_file.display().to_string(),
-            "--listen".into(),
-            tb_fleet.edge.data_addr.clone(),
-            "--report".into(),
-            report.display().to_string(),
-        ],
-        &out,
-    )?;
+    let record = out.join("mission.sqlite");
+    for ext in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(out.join(format!("mission.sqlite{ext}")));
+    }
+    let mut edge_args: Vec<String> = vec![
+        "serve".into(),
+        "--config".into(),
+        a.edge_config.display().to_string(),
+        "--fleet".into(),
+        fleet_file.display().to_string(),
+        "--listen".into(),
+        tb_fleet.edge.data_addr.clone(),
+        "--report".into(),
+        report.display().to_string(),
+        "--record".into(),
+        record.display().to_string(),
+        // Deep enough that the edge's inference backlog never pushes back
+        // on the network: the testbed measures the links and the loop, and
+        // in arrival mode (the paper's Δ) a task's fate is fixed when it
+        // arrives. How fast the edge classifies is docs/benchmarks.md's
+        // business; it drains the backlog before it reports.
+        "--queue".into(),
+        EDGE_QUEUE.to_string(),
+    ];
+    if let Some((m, q)) = &planned {
+        edge_args.extend([
+            "--mission".into(),
+            m.display().to_string(),
+            "--qtable".into(),
+            q.display().to_string(),
+            "--control-socket".into(),
+            "none".into(),
+            // The network is the planned tree: no repair may move it.
+            "--on-loss".into(),
+            "none".into(),
+            "--wait-fleet-s".into(),
+            "60".into(),
+        ]);
+        if a.control == Control::Closed {
+            edge_args.push("--closed-loop".into());
+        }
+    }
+    let mut edge = Daemon::spawn("edge", &topo.netns(Node::Edge), &edge_bin, &edge_args, &out)?;
     edge.wait("listening", Duration::from_secs(120)).await?;
     let mut agents = BTreeMap::new();
     for u in &tb_fleet.uavs {
@@ -432,8 +638,18 @@ pub async fn run(a: Args) -> anyhow::Result<Summary> {
             "--hopeless-drop".into(),
             a.hopeless_drop.to_string(),
         ];
-        if u.role == a2uav_common::planning::vocabulary::Role::Watch {
-            args.extend(["--tasks".into(), a.tasks.to_string()]);
+        match &planned {
+            // Any UAV may be planned as a watcher.
+            Some((m, _)) => args.extend([
+                "--mission".into(),
+                m.display().to_string(),
+                "--tasks".into(),
+                a.tasks.to_string(),
+            ]),
+            None if u.role == Role::Watch => {
+                args.extend(["--tasks".into(), a.tasks.to_string()]);
+            }
+            None => {}
         }
         let mut d = Daemon::spawn(
             &format!("uav{}", u.id),
@@ -445,18 +661,48 @@ pub async fn run(a: Args) -> anyhow::Result<Summary> {
         d.wait("listening", Duration::from_secs(30)).await?;
         agents.insert(u.id, (u.role, d));
     }
+    let watchers: Vec<u32> = match &formation {
+        Some(f) => f
+            .uavs
+            .iter()
+            .filter(|u| u.role == Role::Watch)
+            .map(|u| u.id)
+            .collect(),
+        None => agents
+            .iter()
+            .filter(|(_, (r, _))| *r == Role::Watch)
+            .map(|(&id, _)| id)
+            .collect(),
+    };
+    let mut pushed = None;
+    if formation.is_some() {
+        let plan = edge.wait("plan", Duration::from_secs(120)).await?;
+        let f: Formation = serde_json::from_value(plan["formation"].clone())
+            .context("the edge's plan event carries no formation")?;
+        if tree_of(&f) != links {
+            bail!(
+                "the edge planned another tree ({:?}) than the testbed built from `a2uav-edge plan` ({links:?}): did a UAV miss the edge's wait for the fleet? see edge.log",
+                tree_of(&f)
+            );
+        }
+        edge.wait("plan_pushed", Duration::from_secs(60)).await?;
+        for id in &watchers {
+            let d = &mut agents
+                .get_mut(id)
+                .context("a planned watcher has no agent")?
+                .1;
+            d.wait("on_station", Duration::from_secs(120)).await?;
+        }
+        pushed = Some(plan["formation"].clone());
+    }
     let t0 = Instant::now();
+    let t0_us = a2uav_common::clock::now_us();
     info!("fleet streaming; applying the schedule");
 
     // The schedule, applied while the watchers stream.
     let mut applied = Vec::new();
     let mut now_set = timeline.initial.clone();
     let mut changes = timeline.changes.iter().peekable();
-    let watchers: Vec<u32> = agents
-        .iter()
-        .filter(|(_, (r, _))| *r == a2uav_common::planning::vocabulary::Role::Watch)
-        .map(|(&id, _)| id)
-        .collect();
     let fps = 24.0;
     let budget = Duration::from_secs_f64(
         a.tasks as f64 / fps + timeline.changes.last().map_or(0.0, |c| c.0) + 120.0,
@@ -490,6 +736,7 @@ pub async fn run(a: Args) -> anyhow::Result<Summary> {
             }
         }
     }
+    let end_s = t0.elapsed().as_secs_f64();
     // All at once, as the demo does, then the edge.
     for (_, d) in agents.values_mut() {
         d.terminate().await;
@@ -502,13 +749,40 @@ pub async fn run(a: Args) -> anyhow::Result<Summary> {
         }
     }
     edge.terminate().await;
-    edge.exit(Duration::from_secs(30)).await;
+    // It classifies what it queued before it writes its report.
+    edge.exit(Duration::from_secs(600)).await;
     drop(net);
     let report: Value = serde_json::from_str(
         &std::fs::read_to_string(&report)
             .with_context(|| format!("the edge wrote no {}", report.display()))?,
     )?;
+    let mode = report["deadline_mode"]
+        .as_str()
+        .unwrap_or("arrival")
+        .to_owned();
+    let tasks = read_tasks(&record, mode == "completion")?;
+    let mut bounds: Vec<f64> = timeline.changes.iter().map(|c| c.0).collect();
+    bounds.dedup();
+    let since =
+        |v: &Value| v["_rx_us"].as_u64().unwrap_or(t0_us).saturating_sub(t0_us) as f64 / 1e6;
+    let level_changes: Vec<Value> = edge
+        .all("level_changed")
+        .into_iter()
+        .map(|mut v| {
+            let at = since(&v);
+            if let Value::Object(m) = &mut v {
+                m.remove("_rx_us");
+                m.insert("at_s".into(), at.into());
+            }
+            v
+        })
+        .collect();
+    let change_times: Vec<f64> = level_changes
+        .iter()
+        .filter_map(|v| v["at_s"].as_f64())
+        .collect();
     let s = Summary {
+        tcp_cc: a.tcp_cc.clone(),
         transport: a.transport,
         control: a.control,
         hopeless_drop: a.hopeless_drop,
@@ -519,6 +793,16 @@ pub async fn run(a: Args) -> anyhow::Result<Summary> {
             .map(|(&k, &v)| (k, Applied::from(v)))
             .collect(),
         applied,
+        formation: pushed,
+        level_changes,
+        phases: phases(
+            &tasks,
+            &change_times,
+            t0_us,
+            &bounds,
+            end_s,
+            tb_fleet.deadline_ms * 1000,
+        ),
         agents: finals,
         report,
     };

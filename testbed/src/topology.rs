@@ -14,6 +14,14 @@
 //! parent's node address over it. Daemons relay at the application
 //! level, so nothing is forwarded by the kernel.
 //!
+//! The MAVLink control plane (a fleet planned by `serve --mission`) runs on
+//! a separate, unshaped and lossless link per UAV to the edge (the
+//! `c`-th /30 of `10.76.0.0/16`, device `mav0` in the UAV's namespace,
+//! `m<c>` in the edge's), where the edge listens on `10.79.1.1`: the
+//! telemetry radio of a real fleet (a SiK or similar 433/915 MHz modem)
+//! is a radio of its own, so link reports and level changes do not wait
+//! behind the congestion they react to.
+//!
 //! Why loss on the receiver's prerouting hook: a drop on the sender's
 //! output hook returns `EPERM` to the sending socket, which TCP and QUIC
 //! see as a local error rather than as a frame lost on the air. Only the
@@ -38,7 +46,23 @@ pub struct Topology {
     tag: String,
     /// child → parent: the fleet's tree.
     pub links: BTreeMap<u32, Node>,
+    /// UAVs outside the tree (idle in the plan): a namespace, no data link.
+    pub idle: Vec<u32>,
+    /// A MAVLink control link from every UAV to the edge.
+    pub control: bool,
+    /// TCP congestion control of every data link (set per route with
+    /// `congctl`: namespaces inherit the host's default, which may be
+    /// BBR, and may not change it; see [`DEFAULT_TCP_CC`]).
+    pub tcp_cc: String,
 }
+
+/// Linux's default congestion control, what a Raspberry Pi or a Jetson
+/// runs. Measured here: with the host's BBR (v1) a sender paces at the
+/// veth's rate into the tbf bucket, which drops what exceeds its 100 ms
+/// queue; BBR does not back off on loss, so about 45 % of the bytes sent
+/// over a 0.6 MB/s link were retransmissions and the trunk once stalled
+/// for a minute.
+pub const DEFAULT_TCP_CC: &str = "cubic";
 
 /// The name of the child's end of its uplink, in the child's namespace.
 pub const UPLINK_DEV: &str = "up0";
@@ -50,7 +74,36 @@ impl Topology {
         Self {
             tag: tag.to_owned(),
             links,
+            idle: Vec::new(),
+            control: false,
+            tcp_cc: DEFAULT_TCP_CC.to_owned(),
         }
+    }
+
+    /// With TCP congestion control `cc` (a name in
+    /// `net.ipv4.tcp_available_congestion_control`).
+    pub fn with_tcp_cc(mut self, cc: &str) -> Self {
+        cc.clone_into(&mut self.tcp_cc);
+        self
+    }
+
+    /// With UAVs `idle` outside the tree and a control link per UAV.
+    pub fn with_control(mut self, idle: Vec<u32>) -> Self {
+        self.idle = idle;
+        self.control = true;
+        self
+    }
+
+    /// Where the edge's MAVLink endpoint listens (on the control links).
+    pub fn control_addr() -> Ipv4Addr {
+        Ipv4Addr::new(10, 79, 1, 1)
+    }
+
+    /// The two ends of UAV `c`'s control link: (UAV's, edge's).
+    pub fn control_addrs(c: u32) -> (Ipv4Addr, Ipv4Addr) {
+        let base = (c % 16_384) * 4;
+        let a = |k: u32| Ipv4Addr::new(10, 76, ((base + k) / 256) as u8, ((base + k) % 256) as u8);
+        (a(1), a(2))
     }
 
     /// Every node: the edge first, then the UAVs in id order.
@@ -62,6 +115,7 @@ impl Topology {
                 ids.push(*id);
             }
         }
+        ids.extend(&self.idle);
         ids.sort_unstable();
         ids.dedup();
         v.extend(ids.into_iter().map(Node::Uav));
@@ -153,7 +207,57 @@ impl Topology {
                 &format!("{}/32", Self::node_addr(p)),
                 "via",
                 &pa.to_string(),
+                // Per route: a namespace may not change its default.
+                "congctl",
+                &self.tcp_cc,
             ]));
+        }
+        if self.control {
+            let ens = self.netns(Node::Edge);
+            let ctl = format!("{}/32", Self::control_addr());
+            out.push(cmd(&["ip", "-n", &ens, "addr", "add", &ctl, "dev", "lo"]));
+            for n in self.nodes() {
+                let Node::Uav(c) = n else { continue };
+                let uns = self.netns(n);
+                let (ua, ea) = Self::control_addrs(c);
+                let edev = format!("m{c}");
+                out.push(cmd(&[
+                    "ip", "-n", &uns, "link", "add", "mav0", "type", "veth", "peer", "name", &edev,
+                    "netns", &ens,
+                ]));
+                out.push(cmd(&[
+                    "ip",
+                    "-n",
+                    &uns,
+                    "addr",
+                    "add",
+                    &format!("{ua}/30"),
+                    "dev",
+                    "mav0",
+                ]));
+                out.push(cmd(&[
+                    "ip",
+                    "-n",
+                    &ens,
+                    "addr",
+                    "add",
+                    &format!("{ea}/30"),
+                    "dev",
+                    &edev,
+                ]));
+                out.push(cmd(&["ip", "-n", &uns, "link", "set", "mav0", "up"]));
+                out.push(cmd(&["ip", "-n", &ens, "link", "set", &edev, "up"]));
+                out.push(cmd(&[
+                    "ip",
+                    "-n",
+                    &uns,
+                    "route",
+                    "add",
+                    &ctl,
+                    "via",
+                    &ea.to_string(),
+                ]));
+            }
         }
         out
     }
@@ -273,13 +377,60 @@ mod tests {
                 "a2tbt-u4:c4>a2tbt-u2"
             ]
         );
-        // UAV 3 reaches its parent's node address over its uplink.
+        // UAV 3 reaches its parent's node address over its uplink, with
+        // Linux's default congestion control.
+        assert!(
+            setup.iter().any(|c| c.join(" ")
+                == "ip -n a2tbt-u3 route add 10.78.0.1/32 via 10.77.0.14 congctl cubic")
+        );
+        assert_eq!(t.teardown().len(), 5);
+    }
+
+    #[test]
+    fn a_controlled_fleet_gets_one_control_link_per_uav_idle_ones_included() {
+        let t = loopback().with_control(vec![5]);
+        let setup = t.setup();
+        assert!(setup.iter().any(|c| c.join(" ") == "ip netns add a2tbt-u5"));
+        let ctl: Vec<String> = setup
+            .iter()
+            .filter(|c| c.contains(&"mav0".to_string()) && c.contains(&"veth".to_string()))
+            .map(|c| format!("{}>{}", c[2], c[10]))
+            .collect();
+        assert_eq!(
+            ctl,
+            [
+                "a2tbt-u1>m1",
+                "a2tbt-u2>m2",
+                "a2tbt-u3>m3",
+                "a2tbt-u4>m4",
+                "a2tbt-u5>m5"
+            ]
+        );
+        // UAV 3, two data hops from the edge, reaches the MAVLink endpoint
+        // directly; the idle UAV has no data link.
         assert!(
             setup
                 .iter()
-                .any(|c| c.join(" ") == "ip -n a2tbt-u3 route add 10.78.0.1/32 via 10.77.0.14")
+                .any(|c| c.join(" ") == "ip -n a2tbt-u3 route add 10.79.1.1/32 via 10.76.0.14")
         );
-        assert_eq!(t.teardown().len(), 5);
+        assert!(
+            setup
+                .iter()
+                .any(|c| c.join(" ") == "ip -n a2tbt-edge addr add 10.79.1.1/32 dev lo")
+        );
+        assert!(
+            !setup
+                .iter()
+                .any(|c| c[2] == "a2tbt-u5" && c.contains(&UPLINK_DEV.to_string()))
+        );
+        assert_eq!(t.teardown().len(), 6);
+        // Without control: none of it.
+        assert!(
+            !loopback()
+                .setup()
+                .iter()
+                .any(|c| c.contains(&"mav0".to_string()))
+        );
     }
 
     #[test]

@@ -236,10 +236,7 @@ pub async fn run(
                             stats.drop_task(DropReason::Shutdown, Some(task.origin));
                             break 'tasks;
                         }
-                        while let Some(t) = policy.pop_expired(now_us()) {
-                            stats.drop_task(DropReason::Expired, Some(t.origin));
-                        }
-                        tokio::time::sleep(d).await;
+                        wait_out_backoff(d, &mut rx, &mut policy, &mut open, &stats).await;
                         continue;
                     }
                     Err(_) => {
@@ -319,6 +316,40 @@ pub(crate) fn intake(
             Ok(t) => policy.push(t, now_us()),
             Err(mpsc::error::TryRecvError::Empty) => return,
             Err(mpsc::error::TryRecvError::Disconnected) => *open = false,
+        }
+    }
+}
+
+/// Waits out a reconnect backoff of `d` while still taking tasks from the
+/// channel and dropping those that expire. A dead next hop must not stall
+/// the producers (the generator, a relay's children): their tasks go on
+/// entering the queue as it has room and leave it as `expired` when their
+/// deadline passes, so generation keeps its pace and the drop is counted,
+/// instead of every producer blocking until the hop comes back. While the
+/// queue is full it looks again every 50 ms for a task that has expired.
+pub(crate) async fn wait_out_backoff(
+    d: Duration,
+    rx: &mut mpsc::Receiver<QueuedTask>,
+    policy: &mut UplinkPolicy,
+    open: &mut bool,
+    stats: &StatsHandle,
+) {
+    let wake = Instant::now() + d;
+    loop {
+        while let Some(t) = policy.pop_expired(now_us()) {
+            stats.drop_task(DropReason::Expired, Some(t.origin));
+        }
+        intake(rx, policy, open);
+        publish(stats, policy);
+        let taking = *open && policy.has_room();
+        let recheck = Instant::now() + Duration::from_millis(50);
+        tokio::select! {
+            () = sleep_until(wake) => return,
+            t = rx.recv(), if taking => match t {
+                Some(t) => policy.push(t, now_us()),
+                None => *open = false,
+            },
+            () = sleep_until(recheck), if !taking => {}
         }
     }
 }

@@ -19,11 +19,13 @@ use a2uav_common::wire::pki::{FleetTls, Identity};
 use a2uav_common::wire::quic::{RESET_EXPIRED, STOP_REFUSED};
 use tokio::sync::{Semaphore, mpsc, watch};
 use tokio::task::JoinSet;
-use tokio::time::{Instant, sleep, sleep_until, timeout};
+use tokio::time::{Instant, sleep_until, timeout};
 use tracing::{debug, info, warn};
 
 use crate::stats::{DropReason, StatsHandle};
-use crate::uplink::{Backoff, QueuedTask, UplinkConfig, Upstream, intake, publish};
+use crate::uplink::{
+    Backoff, QueuedTask, UplinkConfig, Upstream, intake, publish, wait_out_backoff,
+};
 use crate::uplink_policy::{Next, UplinkPolicy};
 
 /// Streams in flight at once (the connection allows 256).
@@ -230,12 +232,9 @@ pub async fn run(
                     if Instant::now() + d >= hard_stop {
                         break;
                     }
-                    // The queue keeps its tasks, less those that die meanwhile.
-                    while let Some(t) = policy.pop_expired(now_us()) {
-                        stats.drop_task(DropReason::Expired, Some(t.origin));
-                    }
-                    publish(&stats, &mut policy);
-                    sleep(d).await;
+                    // The queue keeps its tasks, less those that die
+                    // meanwhile, and keeps taking new ones.
+                    wait_out_backoff(d, &mut rx, &mut policy, &mut open, &stats).await;
                     continue;
                 }
             }

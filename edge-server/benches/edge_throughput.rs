@@ -1,10 +1,15 @@
 //! Edge throughput in tasks/s: the full `serve` path (TCP, decode,
 //! preprocess, batched ONNX Runtime, accounting) against a bare ort loop on
-//! the same model and images (preprocessed once, `session.run` only).
+//! the same model and images (preprocessed once, `session.run` only), for
+//! the sample photos as they are (≈ 500×375) and scaled to 640×480 and
+//! 1920×1080 frames; then the CPU time per task of each stage on one
+//! thread, for the previous preprocessing (full decode, `image` triangle
+//! resize) and the current one (scaled DCT decode, SIMD crop-resize).
 //!
 //! `cargo bench -p a2uav-edge --bench edge_throughput`
 //!
-//! Needs `deploy/setup.sh` and the shared ImageNet sample.
+//! Needs `deploy/setup.sh` and the shared ImageNet sample; stops with what
+//! to run when either is missing.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -23,22 +28,35 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// The first N sample images re-encoded at level 10 (what a UAV would send).
-fn jpegs() -> Vec<Vec<u8>> {
+/// The first N sample images' file names, sorted.
+fn sample() -> Vec<PathBuf> {
     let dir = std::env::var_os("A2UAV_DATASETS")
         .map(PathBuf::from)
         .unwrap_or_else(|| repo().join("../shared/datasets"))
         .join("imagenet-sample");
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("dataset")
-        .map(|e| e.expect("entry").path())
-        .collect();
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        eprintln!(
+            "edge_throughput: no ImageNet sample at {} (set A2UAV_DATASETS to the folder holding imagenet-sample/)",
+            dir.display()
+        );
+        std::process::exit(2);
+    };
+    let mut paths: Vec<PathBuf> = entries.map(|e| e.expect("entry").path()).collect();
     paths.sort();
+    paths.truncate(N);
     paths
+}
+
+/// Those images re-encoded at level 10 (what a UAV would send), at their
+/// own size or scaled to `size` (a camera frame).
+fn jpegs(size: Option<(u32, u32)>) -> Vec<Vec<u8>> {
+    sample()
         .iter()
-        .take(N)
         .map(|p| {
-            let img = image::open(p).expect("image").to_rgb8();
+            let mut img = image::open(p).expect("image").to_rgb8();
+            if let Some((w, h)) = size {
+                img = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
+            }
             turbojpeg::compress_image(&img, 91, turbojpeg::Subsamp::Sub2x2)
                 .expect("encode")
                 .to_vec()
@@ -50,8 +68,15 @@ fn model() -> PathBuf {
     repo().join("config/models/efficientnet-lite0.toml")
 }
 
+fn load(intra_threads: usize) -> Classifier {
+    Classifier::load(&model(), intra_threads).unwrap_or_else(|e| {
+        eprintln!("edge_throughput: {e}\n(run deploy/setup.sh, then source ~/.cache/a2uav/env)");
+        std::process::exit(2);
+    })
+}
+
 fn bare_loop(jpegs: &[Vec<u8>], batch: usize) -> f64 {
-    let mut clf = Classifier::load(&model(), 0).expect("model");
+    let mut clf = load(0);
     let len = clf.image_len();
     let mut tensors = vec![0.0f32; jpegs.len() * len];
     for (j, out) in jpegs.iter().zip(tensors.chunks_exact_mut(len)) {
@@ -66,7 +91,7 @@ fn bare_loop(jpegs: &[Vec<u8>], batch: usize) -> f64 {
     jpegs.len() as f64 / start.elapsed().as_secs_f64()
 }
 
-fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
+fn serve_path(jpegs: &[Vec<u8>], workers: usize, intra_threads: usize, max_batch: usize) -> f64 {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -81,8 +106,8 @@ fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
             model: model(),
             deadline_us: 60_000_000,
             deadline_mode: DeadlineMode::Arrival,
-            workers: 1,
-            intra_threads: 0,
+            workers,
+            intra_threads,
             max_batch,
             queue: 512,
             limits: Limits::default(),
@@ -141,24 +166,127 @@ fn serve_path(jpegs: &[Vec<u8>], max_batch: usize) -> f64 {
     })
 }
 
-fn main() {
-    let jpegs = jpegs();
-    println!(
-        "EfficientNet-Lite0, {} ImageNet images at level 10, 1 worker, all cores",
-        jpegs.len()
-    );
-    println!("| path | batch | tasks/s |");
-    println!("|---|---|---|");
-    for b in [1, 8] {
-        println!(
-            "| bare ort loop (session.run on ready tensors) | {b} | {:.1} |",
-            bare_loop(&jpegs, b)
-        );
+/// Milliseconds per call of `f` over `items`, after one warm-up call.
+fn per_item<T>(items: &[T], mut f: impl FnMut(&T)) -> f64 {
+    f(&items[0]);
+    let start = Instant::now();
+    for it in items {
+        f(it);
     }
-    for b in [1, 8] {
-        println!(
-            "| a2uav-edge serve (TCP + decode + preprocess + ort + report) | {b} | {:.1} |",
-            serve_path(&jpegs, b)
-        );
+    start.elapsed().as_secs_f64() * 1e3 / items.len() as f64
+}
+
+/// CPU time per task of each stage on one thread (ONNX Runtime with one
+/// intra-op thread), previous preprocessing against the current one.
+fn stages(label: &str, jpegs: &[Vec<u8>]) {
+    use a2uav_edge::preprocess::{decode_for_model, decode_jpeg, reference_to_tensor, to_tensor};
+    let mut clf = load(1);
+    let spec = clf.spec().clone();
+    let len = clf.image_len();
+    let all = jpegs;
+    let jpegs = &jpegs[..64.min(jpegs.len())];
+    let mut out = vec![0.0f32; len];
+    let full: Vec<_> = jpegs
+        .iter()
+        .map(|j| decode_jpeg(j).expect("decode"))
+        .collect();
+    let scaled: Vec<_> = jpegs
+        .iter()
+        .map(|j| decode_for_model(j, &spec).expect("decode"))
+        .collect();
+    let decode_full = per_item(jpegs, |j| drop(decode_jpeg(j).expect("decode")));
+    let decode_scaled = per_item(jpegs, |j| drop(decode_for_model(j, &spec).expect("decode")));
+    let resize_ref = per_item(&full, |i| {
+        reference_to_tensor(i, &spec, &mut out).expect("resize")
+    });
+    let resize_fast = per_item(&scaled, |i| to_tensor(i, &spec, &mut out).expect("resize"));
+    let tensors: Vec<Vec<f32>> = scaled
+        .iter()
+        .map(|i| {
+            let mut t = vec![0.0f32; len];
+            to_tensor(i, &spec, &mut t).expect("resize");
+            t
+        })
+        .collect();
+    let infer = per_item(&tensors, |t| drop(clf.classify_tensors(t).expect("run")));
+    // Top-1 of both paths on every image of the set.
+    let truths: Vec<u16> = sample()
+        .iter()
+        .map(|p| {
+            let name = p.file_name().and_then(|n| n.to_str()).expect("name");
+            let wnid = a2uav_common::planning::labels::wnid_of_file_name(name).expect("wnid");
+            clf.labels().class_of(wnid).expect("class")
+        })
+        .collect();
+    let mut correct = |pre: &dyn Fn(&[u8], &mut [f32])| -> usize {
+        all.iter()
+            .zip(&truths)
+            .filter(|(j, truth)| {
+                let mut t = vec![0.0f32; len];
+                pre(j, &mut t);
+                clf.classify_tensors(&t).expect("run")[0].class == **truth
+            })
+            .count()
+    };
+    let previous_ok = correct(&|j, t| {
+        a2uav_edge::preprocess::reference_jpeg_to_tensor(j, &spec, t).expect("reference")
+    });
+    let current_ok =
+        correct(&|j, t| a2uav_edge::preprocess::jpeg_to_tensor(j, &spec, t).expect("current"));
+    let (w, h) = full[0].dimensions();
+    let (sw, sh) = scaled[0].dimensions();
+    println!(
+        "| {label} | previous: full decode ({w}×{h}) + triangle resize | {decode_full:.2} | {resize_ref:.2} | {infer:.2} | {:.2} | {previous_ok}/{} |",
+        decode_full + resize_ref + infer,
+        all.len()
+    );
+    println!(
+        "| {label} | current: scaled decode ({sw}×{sh}) + SIMD crop-resize | {decode_scaled:.2} | {resize_fast:.2} | {infer:.2} | {:.2} | {current_ok}/{} |",
+        decode_scaled + resize_fast + infer,
+        all.len()
+    );
+}
+
+fn main() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let sets = [
+        ("sample photos (≈ 500×375)", jpegs(None)),
+        ("640×480", jpegs(Some((640, 480)))),
+        ("1920×1080", jpegs(Some((1920, 1080)))),
+    ];
+    println!("EfficientNet-Lite0, {N} ImageNet images at level 10 per frame size, {cores} cores");
+    println!();
+    println!("| frames | path | workers × ORT threads | batch | tasks/s |");
+    println!("|---|---|---|---|---|");
+    for (label, jpegs) in &sets {
+        for b in [1, 8] {
+            println!(
+                "| {label} | bare ort loop (session.run on ready tensors) | 1 × all | {b} | {:.1} |",
+                bare_loop(jpegs, b)
+            );
+        }
+        for (workers, threads) in [(1, 0), (cores, 1)] {
+            let t = if threads == 0 {
+                "all".to_string()
+            } else {
+                threads.to_string()
+            };
+            for b in [1, 8] {
+                println!(
+                    "| {label} | a2uav-edge serve (TCP + decode + preprocess + ort + report) | {workers} × {t} | {b} | {:.1} |",
+                    serve_path(jpegs, workers, threads, b)
+                );
+            }
+        }
+    }
+    println!();
+    println!("CPU time per task on one thread (ms; ONNX Runtime with 1 intra-op thread, batch 1):");
+    println!();
+    println!(
+        "| frames | preprocessing | decode | resize + crop + normalise | inference | total | top-1 |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (label, jpegs) in &sets {
+        stages(label, jpegs);
     }
 }

@@ -27,7 +27,8 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::classifier::{Classifier, ClassifierError};
-use crate::preprocess::{decode_jpeg, jpeg_to_tensor};
+use crate::model::ModelSpec;
+use crate::preprocess::{PREPROCESSING, decode_jpeg, jpeg_to_tensor};
 
 #[derive(Debug, Error)]
 pub enum AnalyzeError {
@@ -60,11 +61,14 @@ pub struct AnalyzeOptions {
     pub cache: Option<PathBuf>,
 }
 
-/// One cache line.
+/// One cache line. A line is reused only for the same model, levels and
+/// preprocessing ([`PREPROCESSING`]); lines of an older program, which lack
+/// the field, are measured again.
 #[derive(Serialize, Deserialize)]
 struct CacheLine {
     model: String,
     levels: Vec<CompressionLevel>,
+    preprocessing: String,
     record: ImageRecord,
 }
 
@@ -143,9 +147,9 @@ fn select_images(
 fn prepare(
     img: &RgbImage,
     levels: &[CompressionLevel],
-    clf: &Classifier,
+    spec: &ModelSpec,
 ) -> Result<(Vec<u32>, Vec<f32>), String> {
-    let len = clf.image_len();
+    let len = 3 * (spec.input_size as usize).pow(2);
     let per_level: Vec<Result<(u32, Vec<f32>), String>> = levels
         .par_iter()
         .map_init(
@@ -165,7 +169,7 @@ fn prepare(
                     })
                     .map_err(|e| e.to_string())?;
                 let mut t = vec![0.0f32; len];
-                jpeg_to_tensor(&jpeg, clf.spec(), &mut t).map_err(|e| e.to_string())?;
+                jpeg_to_tensor(&jpeg, spec, &mut t).map_err(|e| e.to_string())?;
                 Ok((jpeg.len() as u32, t))
             },
         )
@@ -192,7 +196,7 @@ fn load_cache(
         .lines()
         .map_while(Result::ok)
         .filter_map(|l| serde_json::from_str::<CacheLine>(&l).ok())
-        .filter(|c| c.model == model && c.levels == levels)
+        .filter(|c| c.model == model && c.levels == levels && c.preprocessing == PREPROCESSING)
         .map(|c| (c.record.file.clone(), c.record))
         .collect()
 }
@@ -229,52 +233,83 @@ pub fn analyze(
     let mut records = Vec::with_capacity(images.len());
     let mut skipped = Vec::new();
     let len = clf.image_len();
-    for (done, (path, wnid, class)) in images.iter().enumerate() {
-        let file = path
-            .file_name()
+    let spec = clf.spec().clone();
+    let file_of = |path: &Path| {
+        path.file_name()
             .and_then(|n| n.to_str())
             .unwrap_or_default()
-            .to_owned();
-        if let Some(r) = cached.get(&file) {
-            records.push(r.clone());
-            progress(done as u64 + 1, total);
-            continue;
-        }
-        let original = std::fs::read(path)
-            .map_err(|e| e.to_string())
-            .and_then(|b| decode_jpeg(&b).map_err(|e| e.to_string()));
-        let prepared = original.and_then(|img| prepare(&img, &opts.levels, clf));
-        let (bytes, tensors) = match prepared {
-            Ok(p) => p,
-            Err(why) => {
-                skipped.push((path.display().to_string(), why));
+            .to_owned()
+    };
+    // Two stages with one image between them: a coding thread reads the
+    // next image and encodes, decodes and preprocesses it at every level
+    // (on the rayon pool) while this thread runs the session on the
+    // current one.
+    std::thread::scope(|scope| -> Result<(), AnalyzeError> {
+        let (coded_tx, coded) = std::sync::mpsc::sync_channel(1);
+        let (todo, levels, spec) = (
+            images
+                .iter()
+                .filter(|(p, _, _)| !cached.contains_key(&file_of(p.as_path())))
+                .map(|(p, _, _)| p)
+                .collect::<Vec<_>>(),
+            &opts.levels,
+            &spec,
+        );
+        scope.spawn(move || {
+            for path in todo {
+                let prepared = std::fs::read(path)
+                    .map_err(|e| e.to_string())
+                    .and_then(|b| decode_jpeg(&b).map_err(|e| e.to_string()))
+                    .and_then(|img| prepare(&img, levels, spec));
+                if coded_tx.send(prepared).is_err() {
+                    return;
+                }
+            }
+        });
+        for (done, (path, wnid, class)) in images.iter().enumerate() {
+            let file = file_of(path.as_path());
+            if let Some(r) = cached.get(&file) {
+                records.push(r.clone());
                 progress(done as u64 + 1, total);
                 continue;
             }
-        };
-        let mut predicted = Vec::with_capacity(opts.levels.len());
-        for chunk in tensors.chunks(opts.batch.max(1) * len) {
-            predicted.extend(clf.classify_tensors(chunk)?.into_iter().map(|p| p.class));
+            let prepared = coded
+                .recv()
+                .unwrap_or_else(|_| Err("the coding thread stopped".into()));
+            let (bytes, tensors) = match prepared {
+                Ok(p) => p,
+                Err(why) => {
+                    skipped.push((path.display().to_string(), why));
+                    progress(done as u64 + 1, total);
+                    continue;
+                }
+            };
+            let mut predicted = Vec::with_capacity(opts.levels.len());
+            for chunk in tensors.chunks(opts.batch.max(1) * len) {
+                predicted.extend(clf.classify_tensors(chunk)?.into_iter().map(|p| p.class));
+            }
+            let record = ImageRecord {
+                file,
+                wnid: wnid.clone(),
+                predicted,
+                truth: *class,
+                bytes,
+            };
+            if let (Some(f), Some(p)) = (cache_out.as_mut(), opts.cache.as_ref()) {
+                let line = serde_json::to_string(&CacheLine {
+                    model: model.clone(),
+                    levels: opts.levels.clone(),
+                    preprocessing: PREPROCESSING.to_owned(),
+                    record: record.clone(),
+                })
+                .unwrap_or_default();
+                writeln!(f, "{line}").map_err(|e| AnalyzeError::Cache(p.clone(), e))?;
+            }
+            records.push(record);
+            progress(done as u64 + 1, total);
         }
-        let record = ImageRecord {
-            file,
-            wnid: wnid.clone(),
-            predicted,
-            truth: *class,
-            bytes,
-        };
-        if let (Some(f), Some(p)) = (cache_out.as_mut(), opts.cache.as_ref()) {
-            let line = serde_json::to_string(&CacheLine {
-                model: model.clone(),
-                levels: opts.levels.clone(),
-                record: record.clone(),
-            })
-            .unwrap_or_default();
-            writeln!(f, "{line}").map_err(|e| AnalyzeError::Cache(p.clone(), e))?;
-        }
-        records.push(record);
-        progress(done as u64 + 1, total);
-    }
+        Ok(())
+    })?;
     let mut scenario_profiles = BTreeMap::new();
     for (name, classes) in &wanted {
         scenario_profiles.insert(
@@ -360,6 +395,37 @@ pub fn default_scenarios(s: &Scenarios) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cache_serves_only_lines_of_the_same_model_levels_and_preprocessing() {
+        let dir = std::env::temp_dir().join(format!("a2uav-qcache-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("cache.jsonl");
+        let levels = parse_levels("1,50").unwrap();
+        let line = |file: &str, model: &str, pre: Option<&str>| {
+            let mut v = serde_json::json!({
+                "model": model,
+                "levels": levels,
+                "record": {"file": file, "wnid": "n1", "predicted": [1, 2], "truth": 1, "bytes": [10, 5]},
+            });
+            if let Some(p) = pre {
+                v["preprocessing"] = p.into();
+            }
+            v.to_string()
+        };
+        let text = [
+            line("kept.JPEG", "m", Some(PREPROCESSING)),
+            line("old-pixels.JPEG", "m", Some("full decode + triangle")),
+            line("no-field.JPEG", "m", None),
+            line("other-model.JPEG", "m2", Some(PREPROCESSING)),
+        ]
+        .join("\n");
+        std::fs::write(&path, text).unwrap();
+        let got = load_cache(&path, "m", &levels);
+        assert_eq!(got.keys().collect::<Vec<_>>(), ["kept.JPEG"]);
+        assert!(load_cache(&path, "m", &parse_levels("1").unwrap()).is_empty());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     fn rec(wnid: &str, truth: u16, predicted: &[u16], bytes: &[u32]) -> ImageRecord {
         ImageRecord {

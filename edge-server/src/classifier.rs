@@ -343,30 +343,20 @@ impl Classifier {
         &mut self,
         jpegs: &[&[u8]],
     ) -> Result<Vec<Result<Prediction, PreprocessError>>, ClassifierError> {
-        use rayon::prelude::*;
-        let len = self.image_len();
-        let mut scratch = std::mem::take(&mut self.scratch);
-        scratch.clear();
-        scratch.resize(jpegs.len() * len, 0.0);
-        let spec = &self.spec;
-        let slots: Vec<Result<(), PreprocessError>> = scratch
-            .par_chunks_mut(len.max(1))
-            .zip(jpegs.par_iter())
-            .map(|(out, jpeg)| jpeg_to_tensor(jpeg, spec, out))
-            .collect();
-        // Compact the good tensors to the front, in order.
-        let mut good = 0;
-        for (i, slot) in slots.iter().enumerate() {
-            if slot.is_ok() {
-                if i != good {
-                    scratch.copy_within(i * len..(i + 1) * len, good * len);
-                }
-                good += 1;
-            }
-        }
-        scratch.truncate(good * len);
-        let preds = self.classify_tensors(&scratch);
-        self.scratch = scratch;
+        let mut batch = Prepared::with_buffer(self.take_scratch());
+        batch.fill(&self.spec, jpegs);
+        self.classify_prepared(batch)
+    }
+
+    /// Classifies a batch made by [`Prepared::fill`], one answer per image
+    /// in its order.
+    pub fn classify_prepared(
+        &mut self,
+        batch: Prepared,
+    ) -> Result<Vec<Result<Prediction, PreprocessError>>, ClassifierError> {
+        let Prepared { tensors, slots } = batch;
+        let preds = self.classify_tensors(&tensors);
+        self.scratch = tensors;
         let mut preds = preds?.into_iter();
         Ok(slots
             .into_iter()
@@ -379,6 +369,69 @@ impl Classifier {
                 })
             })
             .collect())
+    }
+
+    /// A buffer of an earlier batch for [`Prepared::fill`] to reuse.
+    pub fn take_scratch(&mut self) -> Vec<f32> {
+        std::mem::take(&mut self.scratch)
+    }
+}
+
+/// A batch of JPEGs preprocessed into the network's input, ready for
+/// [`Classifier::classify_prepared`]. Filling one needs only the
+/// [`ModelSpec`], not the session, so `serve` prepares the next batch on
+/// another thread while the session runs the current one.
+#[derive(Debug, Default)]
+pub struct Prepared {
+    /// The good images' tensors, end to end, in order.
+    tensors: Vec<f32>,
+    /// Per image: preprocessed, or why not.
+    slots: Vec<Result<(), PreprocessError>>,
+}
+
+impl Prepared {
+    /// A batch that reuses `buffer`'s allocation.
+    pub fn with_buffer(buffer: Vec<f32>) -> Self {
+        Self {
+            tensors: buffer,
+            slots: Vec::new(),
+        }
+    }
+
+    /// Decodes and preprocesses `jpegs` in parallel on the rayon pool,
+    /// replacing what the batch held.
+    pub fn fill(&mut self, spec: &ModelSpec, jpegs: &[&[u8]]) {
+        use rayon::prelude::*;
+        let s = spec.input_size as usize;
+        let len = 3 * s * s;
+        let scratch = &mut self.tensors;
+        scratch.clear();
+        scratch.resize(jpegs.len() * len, 0.0);
+        self.slots = scratch
+            .par_chunks_mut(len.max(1))
+            .zip(jpegs.par_iter())
+            .map(|(out, jpeg)| jpeg_to_tensor(jpeg, spec, out))
+            .collect();
+        // Compact the good tensors to the front, in order.
+        let mut good = 0;
+        for (i, slot) in self.slots.iter().enumerate() {
+            if slot.is_ok() {
+                if i != good {
+                    scratch.copy_within(i * len..(i + 1) * len, good * len);
+                }
+                good += 1;
+            }
+        }
+        scratch.truncate(good * len);
+    }
+
+    /// Images in the batch, good or not.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
     }
 }
 

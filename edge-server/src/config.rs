@@ -35,7 +35,8 @@ pub struct ServeSettings {
     /// Inference worker threads, one ONNX Runtime session each (default 1).
     #[arg(long)]
     pub workers: Option<usize>,
-    /// ONNX Runtime intra-op threads per worker (default 0 = all cores).
+    /// ONNX Runtime intra-op threads per worker (default 0 = the cores
+    /// shared out among the workers, at least one each).
     #[arg(long)]
     pub intra_threads: Option<usize>,
     /// Largest inference batch (default 8).

@@ -23,7 +23,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 use tracing::{debug, info, warn};
 
-use crate::classifier::{Classifier, ClassifierError};
+use crate::classifier::{Classifier, ClassifierError, Prepared};
 use crate::config::ServeConfig;
 use crate::record::{self, SharedRecord};
 use crate::report::{Accounting, Outcome, Report};
@@ -150,6 +150,13 @@ pub async fn run(
 
     // Load every session before accepting a task: a bad model fails here.
     let mut workers = Vec::new();
+    let intra_threads = intra_threads_for(cfg.intra_threads, cfg.workers, available_cores());
+    info!(
+        workers = cfg.workers,
+        intra_threads,
+        max_batch = cfg.max_batch,
+        "inference workers"
+    );
     let (ready_tx, mut ready_rx) = mpsc::channel::<Result<(), ClassifierError>>(cfg.workers);
     for i in 0..cfg.workers {
         let (rx, acc, ready, model) = (
@@ -158,7 +165,7 @@ pub async fn run(
             ready_tx.clone(),
             cfg.model.clone(),
         );
-        let (threads, max_batch) = (cfg.intra_threads, cfg.max_batch);
+        let (threads, max_batch) = (intra_threads, cfg.max_batch);
         let handle = std::thread::Builder::new()
             .name(format!("infer-{i}"))
             .spawn(move || worker(&model, threads, max_batch, &rx, &acc, &ready))
@@ -558,6 +565,44 @@ async fn connection<S: AsyncRead + Unpin>(
     }
 }
 
+/// Cores this process may run on.
+fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+}
+
+/// ONNX Runtime intra-op threads per worker: the configured number, or for
+/// 0 the cores shared out among the workers (at least one each). Set
+/// explicitly rather than left to ONNX Runtime, whose default of every core
+/// per session oversubscribes the CPU as soon as there are two workers.
+fn intra_threads_for(configured: usize, workers: usize, cores: usize) -> usize {
+    if configured > 0 {
+        configured
+    } else {
+        (cores / workers.max(1)).max(1)
+    }
+}
+
+/// Takes one job (waiting for it) and then whatever else is already queued,
+/// up to `max_batch`: the batch grows with the arrival rate and never waits
+/// to fill, so batching adds no latency of its own. `None` once the queue is
+/// closed and empty.
+fn take_batch(jobs: &Arc<Mutex<mpsc::Receiver<Job>>>, max_batch: usize) -> Option<Vec<Job>> {
+    let mut rx = jobs.lock().unwrap_or_else(PoisonError::into_inner);
+    let mut batch = vec![rx.blocking_recv()?];
+    while batch.len() < max_batch {
+        match rx.try_recv() {
+            Ok(j) => batch.push(j),
+            Err(_) => break,
+        }
+    }
+    Some(batch)
+}
+
+/// One inference worker: two stages on two threads with one prepared batch
+/// between them. The first takes a batch off the queue and decodes and
+/// preprocesses it (on the rayon pool); the second runs the session and
+/// records the outcomes. So the next batch's preprocessing overlaps this
+/// batch's inference, and at most one prepared batch waits.
 fn worker(
     model: &std::path::Path,
     intra_threads: usize,
@@ -576,26 +621,40 @@ fn worker(
             return;
         }
     };
-    let mut batch = Vec::with_capacity(max_batch);
-    loop {
-        {
-            let mut rx = jobs.lock().unwrap_or_else(PoisonError::into_inner);
-            match rx.blocking_recv() {
-                Some(j) => batch.push(j),
-                None => return,
-            }
-            while batch.len() < max_batch {
-                match rx.try_recv() {
-                    Ok(j) => batch.push(j),
-                    Err(_) => break,
+    let spec = clf.spec().clone();
+    let (prepared_tx, prepared_rx) = std::sync::mpsc::sync_channel::<(Vec<Job>, Prepared)>(1);
+    let (buffer_tx, buffer_rx) = std::sync::mpsc::channel::<Vec<f32>>();
+    std::thread::scope(|scope| {
+        let prepare = std::thread::Builder::new()
+            .name("preprocess".into())
+            .spawn_scoped(scope, move || {
+                while let Some(batch) = take_batch(jobs, max_batch) {
+                    let mut prepared =
+                        Prepared::with_buffer(buffer_rx.try_recv().unwrap_or_default());
+                    let payloads: Vec<&[u8]> = batch.iter().map(|j| j.payload.as_slice()).collect();
+                    prepared.fill(&spec, &payloads);
+                    if prepared_tx.send((batch, prepared)).is_err() {
+                        return;
+                    }
                 }
-            }
+            });
+        if let Err(e) = prepare {
+            warn!(error = %e, "cannot start the preprocessing thread; worker stops");
+            return;
         }
-        let payloads: Vec<&[u8]> = batch.iter().map(|j| j.payload.as_slice()).collect();
-        let preds = clf.classify_jpegs(&payloads);
-        let completion_us = now_us();
-        // A failed batch counts every task in it as undecodable.
-        let predicted: Vec<Option<u16>> = match preds {
+        for (batch, prepared) in prepared_rx {
+            infer(&mut clf, batch, prepared, accounting);
+            let _ = buffer_tx.send(clf.take_scratch());
+        }
+    });
+}
+
+/// The second stage: classifies a prepared batch and records its outcomes.
+fn infer(clf: &mut Classifier, batch: Vec<Job>, prepared: Prepared, accounting: &SharedAccounting) {
+    let preds = clf.classify_prepared(prepared);
+    let completion_us = now_us();
+    // A failed batch counts every task in it as undecodable.
+    let predicted: Vec<Option<u16>> = match preds {
             Ok(preds) => batch
                 .iter()
                 .zip(preds)
@@ -612,21 +671,67 @@ fn worker(
                 vec![None; batch.len()]
             }
         };
-        let outcomes: Vec<Outcome> = batch
-            .iter()
-            .zip(predicted)
-            .map(|(job, predicted)| Outcome {
-                origin_uav: job.header.origin_uav,
-                task_id: job.header.task_id,
-                target_id: job.header.target_id,
-                created_us: job.header.created_us,
-                arrival_us: job.arrival_us,
-                completion_us,
-                predicted,
-                ground_truth: job.header.ground_truth,
-            })
-            .collect();
-        accounting.outcomes(&outcomes);
-        batch.clear();
+    let outcomes: Vec<Outcome> = batch
+        .iter()
+        .zip(predicted)
+        .map(|(job, predicted)| Outcome {
+            origin_uav: job.header.origin_uav,
+            task_id: job.header.task_id,
+            target_id: job.header.target_id,
+            created_us: job.header.created_us,
+            arrival_us: job.arrival_us,
+            completion_us,
+            predicted,
+            ground_truth: job.header.ground_truth,
+        })
+        .collect();
+    accounting.outcomes(&outcomes);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use a2uav_common::CompressionLevel;
+
+    fn job(id: u64) -> Job {
+        Job {
+            header: TaskHeader {
+                task_id: id,
+                origin_uav: 1,
+                target_id: 1,
+                level: CompressionLevel::new(10).unwrap(),
+                created_us: 0,
+                scenario: "all".into(),
+                ground_truth: None,
+            },
+            payload: Vec::new(),
+            arrival_us: 0,
+        }
+    }
+
+    #[test]
+    fn a_batch_takes_what_waits_up_to_its_bound_and_never_waits_to_fill() {
+        let (tx, rx) = mpsc::channel(16);
+        let rx = Arc::new(Mutex::new(rx));
+        for i in 0..5 {
+            tx.try_send(job(i)).unwrap();
+        }
+        let ids = |b: Vec<Job>| b.iter().map(|j| j.header.task_id).collect::<Vec<_>>();
+        assert_eq!(ids(take_batch(&rx, 3).unwrap()), [0, 1, 2]);
+        // Two wait, the bound is 3: the batch is the two, with no waiting
+        // for a third (the sender is still open).
+        assert_eq!(ids(take_batch(&rx, 3).unwrap()), [3, 4]);
+        tx.try_send(job(5)).unwrap();
+        drop(tx);
+        assert_eq!(ids(take_batch(&rx, 3).unwrap()), [5]);
+        assert!(take_batch(&rx, 3).is_none(), "closed and empty");
+    }
+
+    #[test]
+    fn intra_threads_share_the_cores_among_workers_unless_configured() {
+        assert_eq!(intra_threads_for(0, 1, 8), 8);
+        assert_eq!(intra_threads_for(0, 2, 8), 4);
+        assert_eq!(intra_threads_for(0, 3, 2), 1, "never zero");
+        assert_eq!(intra_threads_for(3, 2, 8), 3, "configured wins");
     }
 }

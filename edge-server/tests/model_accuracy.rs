@@ -64,3 +64,66 @@ fn efficientnet_lite0_top1_on_imagenet_sample() {
         "top-1 {top1:.4} not within 2 points of 0.886"
     );
 }
+
+/// The fast preprocessing (scaled DCT decode, SIMD crop-resize) against the
+/// previous full decode + triangle resize, on the same 800 images through
+/// the same session: top-1 accuracy within 0.5 points (issue's bound), and
+/// most images given the very same class. Prints both figures and the
+/// agreement for docs/benchmarks.md.
+#[test]
+fn fast_preprocessing_keeps_top1_within_half_a_point() {
+    use a2uav_edge::preprocess::{jpeg_to_tensor, reference_jpeg_to_tensor};
+    let spec = repo().join("config/models/efficientnet-lite0.toml");
+    let mut clf =
+        Classifier::load(&spec, 0).unwrap_or_else(|e| panic!("{e}\n(run deploy/setup.sh first)"));
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dataset_dir())
+        .expect("dataset folder")
+        .map(|e| e.expect("dir entry").path())
+        .collect();
+    files.sort();
+    assert!(files.len() >= 700, "expected the 800-image sample");
+    let len = clf.image_len();
+    let (mut fast_ok, mut ref_ok, mut same, mut total) = (0usize, 0usize, 0usize, 0usize);
+    for chunk in files.chunks(16) {
+        let mut fast = vec![0.0f32; chunk.len() * len];
+        let mut reference = vec![0.0f32; chunk.len() * len];
+        let mut truths = Vec::new();
+        for (i, path) in chunk.iter().enumerate() {
+            let bytes = std::fs::read(path).expect("read image");
+            let range = i * len..(i + 1) * len;
+            jpeg_to_tensor(&bytes, clf.spec(), &mut fast[range.clone()]).expect("fast path");
+            reference_jpeg_to_tensor(&bytes, clf.spec(), &mut reference[range])
+                .expect("reference path");
+            let name = path.file_name().and_then(|n| n.to_str()).expect("name");
+            truths.push(
+                clf.labels()
+                    .class_of(wnid_of_file_name(name).expect("wnid"))
+                    .expect("known class"),
+            );
+        }
+        let a = clf.classify_tensors(&fast).expect("inference");
+        let b = clf.classify_tensors(&reference).expect("inference");
+        for ((a, b), truth) in a.iter().zip(&b).zip(truths) {
+            total += 1;
+            fast_ok += usize::from(a.class == truth);
+            ref_ok += usize::from(b.class == truth);
+            same += usize::from(a.class == b.class);
+        }
+    }
+    let pts = |n: usize| 100.0 * n as f64 / total as f64;
+    eprintln!(
+        "fast top-1 {:.2} %, reference {:.2} %, same class on {same}/{total} images ({:.2} %)",
+        pts(fast_ok),
+        pts(ref_ok),
+        pts(same)
+    );
+    assert!(
+        (pts(fast_ok) - pts(ref_ok)).abs() <= 0.5,
+        "fast {:.2} % vs reference {:.2} %: more than 0.5 points apart",
+        pts(fast_ok),
+        pts(ref_ok)
+    );
+    // A wrong crop, channel order or scale changes most predictions; a
+    // faithful one changes a few borderline images.
+    assert!(pts(same) >= 95.0, "only {:.2} % of images agree", pts(same));
+}

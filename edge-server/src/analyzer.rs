@@ -240,12 +240,12 @@ pub fn analyze(
             .unwrap_or_default()
             .to_owned()
     };
-    // Two stages with one image between them: a coding thread reads the
-    // next image and encodes, decodes and preprocesses it at every level
-    // (on the rayon pool) while this thread runs the session on the
-    // current one.
+    // Two stages that hand over one image at a time (a rendezvous): a
+    // coding thread reads the next image and encodes, decodes and
+    // preprocesses it at every level (on the rayon pool) while this thread
+    // runs the session on the current one.
     std::thread::scope(|scope| -> Result<(), AnalyzeError> {
-        let (coded_tx, coded) = std::sync::mpsc::sync_channel(1);
+        let (coded_tx, coded) = std::sync::mpsc::sync_channel(0);
         let (todo, levels, spec) = (
             images
                 .iter()

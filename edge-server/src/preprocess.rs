@@ -7,13 +7,14 @@
 //! 1. **Decode at the scale the model needs** ([`decode_for_model`]).
 //!    libjpeg-turbo can decode straight to m/8 of the size (m = 1..8) by
 //!    running a smaller inverse DCT per block, so a 1920×1080 frame that
-//!    has to cover a shorter side of 256 is decoded at 3/8, 14 % of its
-//!    pixels, instead of being decoded in full and then shrunk. We take the
-//!    smallest m whose shorter side still covers 1.5 × `resize_shorter`
-//!    ([`DCT_MARGIN`], measured): the antialiased resize after it then
-//!    always shrinks by at least 1.5×, which is what keeps top-1 where it
-//!    was. Memory follows: a hostile header of 16 384 × 16 384 decodes at
-//!    1/8.
+//!    has to cover a shorter side of 256 is decoded at 4/8, a quarter of
+//!    its pixels, instead of being decoded in full and then shrunk. We take
+//!    the smallest m of 1, 2, 4, 8 ([`DCT_SCALES`]: the others are slower
+//!    than a full decode, measured) whose shorter side still covers 1.5 ×
+//!    `resize_shorter` ([`DCT_MARGIN`], measured): the antialiased resize
+//!    after it then always shrinks by at least 1.5×, which is what keeps
+//!    top-1 where it was. Memory follows: a hostile header of
+//!    16 384 × 16 384 decodes at 1/8.
 //! 2. **Resize the shorter side to `resize_shorter` and centre-crop
 //!    `input_size`** in one pass ([`to_tensor`]): `fast_image_resize`'s
 //!    SIMD convolution with the bilinear filter (Pillow's antialiased
@@ -59,12 +60,22 @@ fn scaled(dim: u32, m: u32) -> u32 {
     (dim * m).div_ceil(8)
 }
 
-/// The smallest DCT scale m/8 (m in 1..=8) at which a `width` × `height`
-/// JPEG's shorter side is still at least `need` pixels; 8 (full size) when
-/// even that is smaller.
+/// The scales m/8 the decoder may use: those libjpeg-turbo has fast
+/// reduced inverse DCTs for (1/8, 1/4, 1/2) and full size. The others are
+/// slower than a full decode: measured (`edge_throughput` bench, 2 cores)
+/// a 640×480 frame took 2.73 ms at 7/8 against 1.29 ms in full, and a
+/// 1920×1080 frame 6.72 ms at 3/8 against 6.84 ms in full.
+pub const DCT_SCALES: [u32; 4] = [1, 2, 4, 8];
+
+/// The smallest DCT scale m/8 of [`DCT_SCALES`] at which a `width` ×
+/// `height` JPEG's shorter side is still at least `need` pixels; 8 (full
+/// size) when even that is smaller.
 pub fn dct_scale(width: u32, height: u32, need: u32) -> u32 {
     let short = width.min(height);
-    (1..=8).find(|&m| scaled(short, m) >= need).unwrap_or(8)
+    DCT_SCALES
+        .into_iter()
+        .find(|&m| scaled(short, m) >= need)
+        .unwrap_or(8)
 }
 
 fn check_size(width: u32, height: u32) -> Result<(), PreprocessError> {
@@ -110,9 +121,10 @@ pub fn decode_scaled(bytes: &[u8], need: u32) -> Result<RgbImage, PreprocessErro
 /// antialiased resize does the rest. Measured on the 800 sample images
 /// (EfficientNet-Lite0, correct of 800; full decode 709): the shorter side
 /// covering 256 → 704, 288 → 704, 320 → 706, 352 → 709, 384 → 709,
-/// 512 → 709. Scaling all the way down in the DCT lost 0.6 points; from
-/// 1.375× on, nothing. A 1920×1080 frame still decodes at 3/8 (720×405,
-/// 14 % of its pixels).
+/// 512 → 709 (those runs allowed every m/8; 95 of the 800 were scaled).
+/// Scaling all the way down in the DCT lost 0.6 points; from 1.375× on,
+/// nothing. A 1920×1080 frame decodes at 4/8 (960×540, a quarter of its
+/// pixels).
 pub const DCT_MARGIN: f64 = 1.5;
 
 /// [`decode_scaled`] at the scale `spec`'s resize needs, with [`DCT_MARGIN`].
@@ -124,12 +136,10 @@ pub fn decode_for_model(bytes: &[u8], spec: &ModelSpec) -> Result<RgbImage, Prep
 }
 
 /// Decodes a JPEG into 8-bit RGB at full size (A²-TA's source images, which
-/// it re-encodes at every level, and the reference pipeline).
+/// it re-encodes at every level, and the reference pipeline). The header's
+/// size is checked before the pixels are allocated.
 pub fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, PreprocessError> {
-    let img: RgbImage =
-        turbojpeg::decompress_image(bytes).map_err(|e| PreprocessError::Decode(e.to_string()))?;
-    check_size(img.width(), img.height())?;
-    Ok(img)
+    decode_scaled(bytes, u32::MAX)
 }
 
 /// The resized size of a `w` × `h` image whose shorter side becomes
@@ -165,17 +175,17 @@ pub fn to_tensor(img: &RgbImage, spec: &ModelSpec, out: &mut [f32]) -> Result<()
     let s = spec.input_size;
     let (nw, nh, left, top) = geometry(w, h, spec);
     let (sx, sy) = (f64::from(nw) / f64::from(w), f64::from(nh) / f64::from(h));
+    let (x0, y0) = (f64::from(left) / sx, f64::from(top) / sy);
+    // Clamped: when the crop spans a whole side, s / sx can come out a
+    // rounding error past the image, which the resizer refuses.
+    let crop_w = (f64::from(s) / sx).min(f64::from(w) - x0);
+    let crop_h = (f64::from(s) / sy).min(f64::from(h) - y0);
     let src = ImageRef::new(w, h, img.as_raw(), PixelType::U8x3)
         .map_err(|e| PreprocessError::Resize(e.to_string()))?;
     let mut dst = Image::new(s, s, PixelType::U8x3);
     let options = ResizeOptions::new()
         .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
-        .crop(
-            f64::from(left) / sx,
-            f64::from(top) / sy,
-            f64::from(s) / sx,
-            f64::from(s) / sy,
-        );
+        .crop(x0, y0, crop_w, crop_h);
     Resizer::new()
         .resize(&src, &mut dst, &options)
         .map_err(|e| PreprocessError::Resize(e.to_string()))?;
@@ -275,26 +285,48 @@ mod tests {
     }
 
     #[test]
+    fn a_crop_spanning_the_whole_side_is_not_refused() {
+        // resize_shorter == input_size: 720x405 → 398x224, the crop spans
+        // the whole height, where 224 / (224 / 405) is a hair over 405.
+        let img = gradient(720, 405);
+        let mut out = vec![0.0; 3 * 224 * 224];
+        to_tensor(&img, &spec(224, 224), &mut out).unwrap();
+        reference_to_tensor(&img, &spec(224, 224), &mut out).unwrap();
+    }
+
+    #[test]
+    fn a_full_decode_also_checks_the_header_first() {
+        let mut bytes = jpeg(&RgbImage::from_pixel(16, 16, image::Rgb([1, 2, 3])));
+        let sof = bytes.windows(2).position(|w| w == [0xFF, 0xC0]).unwrap();
+        bytes[sof + 7..sof + 9].copy_from_slice(&20_000u16.to_be_bytes());
+        assert!(matches!(
+            decode_jpeg(&bytes),
+            Err(PreprocessError::BadSize { width: 20_000, .. })
+        ));
+    }
+
+    #[test]
     fn the_dct_scale_is_the_smallest_that_covers_the_resize() {
         // 1080 at 2/8 is 270 >= 256, at 1/8 only 135.
         assert_eq!(dct_scale(1920, 1080, 256), 2);
-        // 480 at 5/8 is 300; at 4/8 it is 240 < 256.
-        assert_eq!(dct_scale(640, 480, 256), 5);
-        // 375 (a typical ImageNet photo) needs 6/8 = 282.
-        assert_eq!(dct_scale(500, 375, 256), 6);
+        assert_eq!(dct_scale(1920, 1080, 384), 4);
+        // 480 at 4/8 is 240 < 256 and 5/8 to 7/8 are not used: full size.
+        assert_eq!(dct_scale(640, 480, 256), 8);
+        assert_eq!(dct_scale(500, 375, 256), 8);
         // Already smaller than the resize: full size, never upscaled here.
         assert_eq!(dct_scale(200, 100, 256), 8);
-        assert_eq!(dct_scale(256, 300, 256), 8);
         // Exactly covered.
         assert_eq!(dct_scale(2048, 2048, 256), 1);
+        assert_eq!(dct_scale(1024, 1024, 512), 4);
     }
 
     #[test]
     fn decodes_at_the_scale_libjpeg_turbo_gives() {
         for (w, h, need, expect) in [
             (1920, 1080, 256, (480, 270)),
-            (640, 480, 256, (400, 300)),
-            (501, 333, 256, (439, 292)),
+            (1920, 1080, 384, (960, 540)),
+            (1001, 1001, 256, (501, 501)),
+            (640, 480, 256, (640, 480)),
             (100, 60, 256, (100, 60)),
         ] {
             let img = decode_scaled(&jpeg(&gradient(w, h)), need).unwrap();
@@ -304,9 +336,9 @@ mod tests {
 
     #[test]
     fn a_model_decode_keeps_the_margin_above_the_resize() {
-        // 256 × 1.5 = 384: 1080 at 3/8 is 405 (2/8 would be 270).
+        // 256 × 1.5 = 384: 1080 at 4/8 is 540 (2/8 would be 270).
         let img = decode_for_model(&jpeg(&gradient(1920, 1080)), &spec(224, 256)).unwrap();
-        assert_eq!(img.dimensions(), (720, 405));
+        assert_eq!(img.dimensions(), (960, 540));
         // A sample-sized photo is decoded in full.
         let img = decode_for_model(&jpeg(&gradient(500, 375)), &spec(224, 256)).unwrap();
         assert_eq!(img.dimensions(), (500, 375));
@@ -314,7 +346,7 @@ mod tests {
 
     #[test]
     fn the_fast_path_agrees_with_the_reference_on_a_smooth_image() {
-        // Large frame: scaled decode (3/8) + SIMD crop-resize against full
+        // Large frame: scaled decode (4/8) + SIMD crop-resize against full
         // decode + triangle resize; on a smooth image they must agree to a
         // few grey levels, so a misplaced crop or a wrong scale shows.
         let sp = spec(224, 256);
@@ -327,6 +359,7 @@ mod tests {
             .zip(&slow)
             .map(|(a, b)| (a - b).abs() * 128.0)
             .fold(0.0f32, f32::max);
+        eprintln!("largest difference {worst} grey levels");
         assert!(worst < 4.0, "largest difference {worst} grey levels");
     }
 

@@ -573,7 +573,10 @@ fn available_cores() -> usize {
 /// ONNX Runtime intra-op threads per worker: the configured number, or for
 /// 0 the cores shared out among the workers (at least one each). Set
 /// explicitly rather than left to ONNX Runtime, whose default of every core
-/// per session oversubscribes the CPU as soon as there are two workers.
+/// per session multiplies the threads with the workers. Preprocessing runs
+/// on the rayon pool (one thread per core) beside them: the two stages take
+/// turns on the cores rather than each having its own, which is what lets
+/// the next batch's decoding fill the gaps of this batch's inference.
 fn intra_threads_for(configured: usize, workers: usize, cores: usize) -> usize {
     if configured > 0 {
         configured
@@ -598,11 +601,13 @@ fn take_batch(jobs: &Arc<Mutex<mpsc::Receiver<Job>>>, max_batch: usize) -> Optio
     Some(batch)
 }
 
-/// One inference worker: two stages on two threads with one prepared batch
-/// between them. The first takes a batch off the queue and decodes and
+/// One inference worker: two stages on two threads that hand over one
+/// prepared batch at a time. The first takes a batch off the queue and decodes and
 /// preprocesses it (on the rayon pool); the second runs the session and
 /// records the outcomes. So the next batch's preprocessing overlaps this
 /// batch's inference, and at most one prepared batch waits.
+/// (A panic in the second stage loses the batches then in the pipeline
+/// uncounted, as a panic in the single-stage worker lost its batch.)
 fn worker(
     model: &std::path::Path,
     intra_threads: usize,
@@ -612,17 +617,18 @@ fn worker(
     ready: &mpsc::Sender<Result<(), ClassifierError>>,
 ) {
     let mut clf = match Classifier::load(model, intra_threads) {
-        Ok(c) => {
-            let _ = ready.blocking_send(Ok(()));
-            c
-        }
+        Ok(c) => c,
         Err(e) => {
             let _ = ready.blocking_send(Err(e));
             return;
         }
     };
     let spec = clf.spec().clone();
-    let (prepared_tx, prepared_rx) = std::sync::mpsc::sync_channel::<(Vec<Job>, Prepared)>(1);
+    // A rendezvous: the first stage hands over a batch only when the second
+    // takes it, so while one batch is inferred exactly one more is being
+    // (or has been) prepared, and no other batch is held back from the
+    // other workers.
+    let (prepared_tx, prepared_rx) = std::sync::mpsc::sync_channel::<(Vec<Job>, Prepared)>(0);
     let (buffer_tx, buffer_rx) = std::sync::mpsc::channel::<Vec<f32>>();
     std::thread::scope(|scope| {
         let prepare = std::thread::Builder::new()
@@ -638,10 +644,15 @@ fn worker(
                     }
                 }
             });
+        // Ready only once both stages run: a worker that cannot start its
+        // first stage fails the edge's start, like a model that cannot load.
         if let Err(e) = prepare {
-            warn!(error = %e, "cannot start the preprocessing thread; worker stops");
+            let _ = ready.blocking_send(Err(ClassifierError::Run(format!(
+                "cannot start the preprocessing thread: {e}"
+            ))));
             return;
         }
+        let _ = ready.blocking_send(Ok(()));
         for (batch, prepared) in prepared_rx {
             infer(&mut clf, batch, prepared, accounting);
             let _ = buffer_tx.send(clf.take_scratch());

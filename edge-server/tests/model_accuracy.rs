@@ -67,12 +67,16 @@ fn efficientnet_lite0_top1_on_imagenet_sample() {
 
 /// The fast preprocessing (scaled DCT decode, SIMD crop-resize) against the
 /// previous full decode + triangle resize, on the same 800 images through
-/// the same session: top-1 accuracy within 0.5 points (issue's bound), and
-/// most images given the very same class. Prints both figures and the
-/// agreement for docs/benchmarks.md.
+/// the same session: top-1 accuracy within 0.5 points, and at least 99 % of
+/// the images given the very same class. Prints both figures, the agreement
+/// and how many images the DCT scale actually shrank (most sample photos
+/// are too small to be scaled: the frame sizes of the `edge_throughput`
+/// bench cover that) for docs/benchmarks.md.
 #[test]
 fn fast_preprocessing_keeps_top1_within_half_a_point() {
-    use a2uav_edge::preprocess::{jpeg_to_tensor, reference_jpeg_to_tensor};
+    use a2uav_edge::preprocess::{
+        decode_for_model, decode_jpeg, jpeg_to_tensor, reference_jpeg_to_tensor,
+    };
     let spec = repo().join("config/models/efficientnet-lite0.toml");
     let mut clf =
         Classifier::load(&spec, 0).unwrap_or_else(|e| panic!("{e}\n(run deploy/setup.sh first)"));
@@ -84,12 +88,18 @@ fn fast_preprocessing_keeps_top1_within_half_a_point() {
     assert!(files.len() >= 700, "expected the 800-image sample");
     let len = clf.image_len();
     let (mut fast_ok, mut ref_ok, mut same, mut total) = (0usize, 0usize, 0usize, 0usize);
+    let mut scaled = 0usize;
     for chunk in files.chunks(16) {
         let mut fast = vec![0.0f32; chunk.len() * len];
         let mut reference = vec![0.0f32; chunk.len() * len];
         let mut truths = Vec::new();
         for (i, path) in chunk.iter().enumerate() {
             let bytes = std::fs::read(path).expect("read image");
+            let dims = |img: image::RgbImage| img.dimensions();
+            scaled += usize::from(
+                dims(decode_for_model(&bytes, clf.spec()).expect("decode"))
+                    != dims(decode_jpeg(&bytes).expect("decode")),
+            );
             let range = i * len..(i + 1) * len;
             jpeg_to_tensor(&bytes, clf.spec(), &mut fast[range.clone()]).expect("fast path");
             reference_jpeg_to_tensor(&bytes, clf.spec(), &mut reference[range])
@@ -112,7 +122,8 @@ fn fast_preprocessing_keeps_top1_within_half_a_point() {
     }
     let pts = |n: usize| 100.0 * n as f64 / total as f64;
     eprintln!(
-        "fast top-1 {:.2} %, reference {:.2} %, same class on {same}/{total} images ({:.2} %)",
+        "fast top-1 {:.2} %, reference {:.2} %, same class on {same}/{total} images ({:.2} %); \
+         {scaled} images decoded at a DCT scale below 8/8",
         pts(fast_ok),
         pts(ref_ok),
         pts(same)
@@ -125,5 +136,5 @@ fn fast_preprocessing_keeps_top1_within_half_a_point() {
     );
     // A wrong crop, channel order or scale changes most predictions; a
     // faithful one changes a few borderline images.
-    assert!(pts(same) >= 95.0, "only {:.2} % of images agree", pts(same));
+    assert!(pts(same) >= 99.0, "only {:.2} % of images agree", pts(same));
 }

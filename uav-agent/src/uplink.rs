@@ -241,6 +241,10 @@ pub async fn run(
                     }
                     Err(_) => {
                         debug!(upstream = %target, "connect timed out");
+                        // A link that drops packets rather than refusing:
+                        // the same intake and expiry before the next try.
+                        wait_out_backoff(Duration::ZERO, &mut rx, &mut policy, &mut open, &stats)
+                            .await;
                         continue;
                     }
                 }

@@ -47,8 +47,27 @@ pub fn listen(listener: Sink) -> Listening {
     Listening(id)
 }
 
+/// How many times each event name has been emitted by this process.
+static COUNTS: std::sync::Mutex<std::collections::BTreeMap<String, u64>> =
+    std::sync::Mutex::new(std::collections::BTreeMap::new());
+
+/// Events emitted so far, by name (the edge's `a2uav_events_total`: plans,
+/// repairs, losses, level changes). The names are the literals of the
+/// `emit` calls, so the map stays small.
+pub fn counts() -> std::collections::BTreeMap<String, u64> {
+    COUNTS
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner)
+        .clone()
+}
+
 /// Writes `{"event": name, ...fields}` as one line and flushes.
 pub fn emit(name: &str, fields: Value) {
+    *COUNTS
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner)
+        .entry(name.to_owned())
+        .or_default() += 1;
     let sink = SINK.read().unwrap_or_else(PoisonError::into_inner).clone();
     if let Some(sink) = sink {
         sink(name, &fields);
@@ -96,5 +115,14 @@ mod tests {
             heard,
             vec![("listener_test_a".to_string(), serde_json::json!({ "n": 1 }))]
         );
+    }
+
+    #[test]
+    fn every_emit_is_counted_by_name() {
+        let before = counts().get("counted_test_event").copied().unwrap_or(0);
+        emit("counted_test_event", serde_json::json!({}));
+        emit("counted_test_event", serde_json::json!({ "n": 2 }));
+        assert_eq!(counts()["counted_test_event"], before + 2);
+        assert!(!counts().contains_key("never_emitted_test_event"));
     }
 }

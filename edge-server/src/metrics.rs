@@ -17,16 +17,21 @@ use prometheus_client::metrics::counter::ConstCounter;
 use prometheus_client::metrics::gauge::ConstGauge;
 use prometheus_client::registry::{Registry, Unit};
 
-use crate::report::{Accounting, Buckets, Counts, LATENCY_BUCKETS_S, Report};
+use crate::fleet_controller::UavStatus;
+use crate::report::{
+    Accounting, BATCH_SIZE_BUCKETS, Buckets, Counts, Inference, LATENCY_BUCKETS_S, Report,
+};
 
 /// What the serve loop knows beyond the tally.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Live {
     /// Tasks received and waiting for an inference worker.
     pub queue_depth: u64,
     /// The queue's bound (`serve --queue`).
     pub queue_capacity: u64,
     pub workers: u64,
+    /// The control plane's view of each UAV (empty without a mission).
+    pub fleet: Vec<UavStatus>,
 }
 
 #[derive(Debug)]
@@ -34,6 +39,8 @@ struct Snapshot {
     report: Report,
     arrival: Buckets,
     completion: Buckets,
+    inference: Inference,
+    events: std::collections::BTreeMap<String, u64>,
     live: Live,
 }
 
@@ -44,6 +51,8 @@ pub fn render(acc: &Accounting, live: Live) -> String {
         report: acc.report(),
         arrival: arrival.clone(),
         completion: completion.clone(),
+        inference: acc.inference_stats().clone(),
+        events: a2uav_common::events::counts(),
         live,
     };
     let mut registry = Registry::default();
@@ -98,6 +107,19 @@ fn histogram(enc: &mut DescriptorEncoder<'_>, name: &str, help: &str, b: &Bucket
     let buckets: Vec<(f64, u64)> = bounds.zip(b.counts.iter().copied()).collect();
     enc.encode_descriptor(name, help, Some(&Unit::Seconds), MetricType::Histogram)?
         .encode_histogram::<NoLabelSet>(b.sum_us as f64 / 1e6, b.count, &buckets, None)
+}
+
+/// The batch-size histogram (no unit: tasks per batch).
+fn batch_sizes(enc: &mut DescriptorEncoder<'_>, i: &Inference) -> Result {
+    let bounds = BATCH_SIZE_BUCKETS.iter().copied().chain([f64::MAX]);
+    let buckets: Vec<(f64, u64)> = bounds.zip(i.sizes.iter().copied()).collect();
+    enc.encode_descriptor(
+        "a2uav_inference_batch_size",
+        "Tasks per inference batch",
+        None,
+        MetricType::Histogram,
+    )?
+    .encode_histogram::<NoLabelSet>(i.tasks as f64, i.batches, &buckets, None)
 }
 
 impl Collector for Snapshot {
@@ -157,6 +179,13 @@ impl Collector for Snapshot {
             "Task creation to the end of its inference",
             &self.completion,
         )?;
+        batch_sizes(&mut enc, &self.inference)?;
+        histogram(
+            &mut enc,
+            "a2uav_inference_duration",
+            "ONNX Runtime's run of one batch (the model alone, without decoding)",
+            &self.inference.run,
+        )?;
         counter(
             &mut enc,
             "a2uav_bad_connections",
@@ -191,12 +220,87 @@ impl Collector for Snapshot {
             "Inference worker threads",
             self.live.workers,
         )?;
+        self.encode_fleet(&mut enc)?;
+        let mut fam = enc.encode_descriptor(
+            "a2uav_events",
+            "Events the edge emitted, by name: plan, plan_pushed, repair (a re-plan), uav_lost, level_changed, …",
+            None,
+            MetricType::Counter,
+        )?;
+        for (name, n) in &self.events {
+            let labels = [("event", name.clone())];
+            ConstCounter::new(*n).encode(fam.encode_family(&labels)?)?;
+        }
         ConstGauge::new(r.deadline_ms / 1000.0).encode(enc.encode_descriptor(
             "a2uav_deadline",
             "The deadline Δ tasks are judged against",
             Some(&Unit::Seconds),
             MetricType::Gauge,
         )?)
+    }
+}
+
+impl Snapshot {
+    /// Per UAV the control plane hears: liveness, heartbeat age, battery
+    /// and losses (a mission only; nothing without one).
+    fn encode_fleet(&self, enc: &mut DescriptorEncoder<'_>) -> Result {
+        let fleet = &self.live.fleet;
+        if fleet.is_empty() {
+            return Ok(());
+        }
+        let label = |u: &UavStatus| [("uav", u.id.to_string())];
+        let mut fam = enc.encode_descriptor(
+            "a2uav_uav_alive",
+            "1 while the UAV's heartbeats arrive, 0 once it is declared lost",
+            None,
+            MetricType::Gauge,
+        )?;
+        for u in fleet {
+            ConstGauge::new(i64::from(u.alive)).encode(fam.encode_family(&label(u))?)?;
+        }
+        let mut fam = enc.encode_descriptor(
+            "a2uav_uav_heartbeat_age",
+            "Time since the UAV's last MAVLink heartbeat",
+            Some(&Unit::Seconds),
+            MetricType::Gauge,
+        )?;
+        // A UAV never heard has no age yet (and `inf` is not OpenMetrics).
+        for u in fleet.iter().filter(|u| u.silent_s.is_finite()) {
+            ConstGauge::new(u.silent_s).encode(fam.encode_family(&label(u))?)?;
+        }
+        let ratio = Unit::Other("ratio".into());
+        let mut fam = enc.encode_descriptor(
+            "a2uav_uav_battery",
+            "Battery remaining as reported in SYS_STATUS, 0 to 1 (UAVs that report it)",
+            Some(&ratio),
+            MetricType::Gauge,
+        )?;
+        for u in fleet {
+            if let Some(p) = u.battery_percent.filter(|p| *p >= 0) {
+                ConstGauge::new(f64::from(p) / 100.0).encode(fam.encode_family(&label(u))?)?;
+            }
+        }
+        let mut fam = enc.encode_descriptor(
+            "a2uav_uav_battery_left",
+            "Time until the battery is empty at the measured drain (once measured)",
+            Some(&Unit::Seconds),
+            MetricType::Gauge,
+        )?;
+        for u in fleet {
+            if let Some(s) = u.battery_s_left {
+                ConstGauge::new(s).encode(fam.encode_family(&label(u))?)?;
+            }
+        }
+        let mut fam = enc.encode_descriptor(
+            "a2uav_uav_losses",
+            "Times the UAV was declared lost",
+            None,
+            MetricType::Counter,
+        )?;
+        for u in fleet {
+            ConstCounter::new(u64::from(u.losses)).encode(fam.encode_family(&label(u))?)?;
+        }
+        Ok(())
     }
 }
 
@@ -226,12 +330,20 @@ mod tests {
         acc.record(&outcome(3, 2, 1, 100_000, false)); // on time (= Δ), wrong
         acc.record(&outcome(4, 0, 2, 250_000, true)); // late
         acc.refused(Refusal::TooLong);
+        a2uav_common::events::emit("metrics_test_event", serde_json::json!({}));
+        acc.inference(1, 8_000);
+        acc.inference(3, 30_000);
         let page = render(
             &acc,
             Live {
                 queue_depth: 2,
                 queue_capacity: 64,
                 workers: 1,
+                fleet: vec![
+                    uav(3, true, 0.5, Some(76), Some(512.5)),
+                    uav(4, false, 7.25, None, None),
+                    uav(5, true, f64::INFINITY, None, None),
+                ],
             },
         );
         for line in [
@@ -257,6 +369,35 @@ mod tests {
             "a2uav_task_arrival_latency_seconds_sum 0.39",
             "# TYPE a2uav_task_arrival_latency_seconds histogram",
             "# UNIT a2uav_task_arrival_latency_seconds seconds",
+            // Two batches, of 1 and 3 tasks, run in 8 and 30 ms.
+            "# TYPE a2uav_inference_batch_size histogram",
+            "a2uav_inference_batch_size_bucket{le=\"1.0\"} 1",
+            "a2uav_inference_batch_size_bucket{le=\"+Inf\"} 2",
+            "# TYPE a2uav_inference_duration_seconds histogram",
+            "# UNIT a2uav_inference_duration_seconds seconds",
+            "a2uav_inference_duration_seconds_bucket{le=\"+Inf\"} 2",
+            "a2uav_inference_batch_size_bucket{le=\"2.0\"} 1",
+            "a2uav_inference_batch_size_bucket{le=\"4.0\"} 2",
+            "a2uav_inference_batch_size_count 2",
+            "a2uav_inference_batch_size_sum 4.0",
+            "a2uav_inference_duration_seconds_bucket{le=\"0.01\"} 1",
+            "a2uav_inference_duration_seconds_bucket{le=\"0.025\"} 1",
+            "a2uav_inference_duration_seconds_bucket{le=\"0.05\"} 2",
+            "a2uav_inference_duration_seconds_count 2",
+            "a2uav_inference_duration_seconds_sum 0.038",
+            // The control plane's fleet: UAV 3 heard, UAV 4 lost twice.
+            "a2uav_uav_alive{uav=\"3\"} 1",
+            "a2uav_uav_alive{uav=\"4\"} 0",
+            "# TYPE a2uav_uav_heartbeat_age_seconds gauge",
+            "# UNIT a2uav_uav_heartbeat_age_seconds seconds",
+            "a2uav_uav_heartbeat_age_seconds{uav=\"3\"} 0.5",
+            "a2uav_uav_heartbeat_age_seconds{uav=\"4\"} 7.25",
+            "# UNIT a2uav_uav_battery_ratio ratio",
+            "# TYPE a2uav_uav_losses counter",
+            "a2uav_uav_battery_ratio{uav=\"3\"} 0.76",
+            "a2uav_uav_battery_left_seconds{uav=\"3\"} 512.5",
+            "a2uav_uav_losses_total{uav=\"4\"} 2",
+            "a2uav_events_total{event=\"metrics_test_event\"} 1",
         ] {
             assert!(
                 page.lines().any(|l| l == line),
@@ -264,5 +405,42 @@ mod tests {
             );
         }
         assert!(page.ends_with("# EOF\n"));
+        // A UAV that reports no battery gets no battery series, one never
+        // heard no heartbeat age (never `inf`).
+        assert!(
+            !page.contains("a2uav_uav_battery_ratio{uav=\"4\"}"),
+            "{page}"
+        );
+        assert!(
+            !page.contains("a2uav_uav_battery_left_seconds{uav=\"4\"}"),
+            "{page}"
+        );
+        assert!(!page.contains("heartbeat_age_seconds{uav=\"5\"}"), "{page}");
+        assert!(!page.lines().any(|l| l.ends_with(" inf")), "{page}");
+        // Without a mission there is no fleet family at all.
+        let bare = render(&acc, Live::default());
+        assert!(!bare.contains("a2uav_uav_alive"), "{bare}");
+    }
+
+    fn uav(
+        id: u8,
+        alive: bool,
+        silent_s: f64,
+        battery: Option<i8>,
+        left: Option<f64>,
+    ) -> UavStatus {
+        UavStatus {
+            id,
+            alive,
+            silent_s,
+            position: None,
+            battery_percent: battery,
+            on_station: true,
+            clock_offset_ms: None,
+            losses: if alive { 0 } else { 2 },
+            excluded: false,
+            available: alive,
+            battery_s_left: left,
+        }
     }
 }

@@ -166,6 +166,37 @@ impl Buckets {
     }
 }
 
+/// Upper bounds of the inference batch-size histogram on `/metrics`.
+pub const BATCH_SIZE_BUCKETS: [f64; 9] = [1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0];
+
+/// The inference workers' batches: their sizes, and how long the session
+/// took to run each (the model alone, without preprocessing).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Inference {
+    /// Batches run.
+    pub batches: u64,
+    /// Per bucket of [`BATCH_SIZE_BUCKETS`], then the overflow bucket; not
+    /// cumulative.
+    pub sizes: [u64; BATCH_SIZE_BUCKETS.len() + 1],
+    /// Tasks in all batches (the size histogram's sum).
+    pub tasks: u64,
+    /// Seconds per batch run, in the buckets of [`LATENCY_BUCKETS_S`].
+    pub run: Buckets,
+}
+
+impl Inference {
+    fn observe(&mut self, size: usize, run_us: u64) {
+        let i = BATCH_SIZE_BUCKETS
+            .iter()
+            .position(|&b| size as f64 <= b)
+            .unwrap_or(BATCH_SIZE_BUCKETS.len());
+        self.sizes[i] += 1;
+        self.batches += 1;
+        self.tasks += size as u64;
+        self.run.observe(run_us);
+    }
+}
+
 /// The running tally.
 #[derive(Debug)]
 pub struct Accounting {
@@ -182,6 +213,7 @@ pub struct Accounting {
     bad_connections: u64,
     refusals: BTreeMap<Refusal, u64>,
     sequences: BTreeMap<u32, Sequence>,
+    inference: Inference,
 }
 
 /// Which of one origin's task ids reached the edge. Agents number their
@@ -243,6 +275,7 @@ impl Accounting {
             bad_connections: 0,
             refusals: BTreeMap::new(),
             sequences: BTreeMap::new(),
+            inference: Inference::default(),
         }
     }
 
@@ -283,6 +316,16 @@ impl Accounting {
 
     pub fn bad_connection(&mut self) {
         self.bad_connections += 1;
+    }
+
+    /// One batch of `size` tasks went through the session in `run_us`.
+    pub fn inference(&mut self, size: usize, run_us: u64) {
+        self.inference.observe(size, run_us);
+    }
+
+    /// The batches so far (for `/metrics`).
+    pub fn inference_stats(&self) -> &Inference {
+        &self.inference
     }
 
     /// A QUIC handshake or stream, or a TLS connection, refused (see [`Refusal`]).

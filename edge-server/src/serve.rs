@@ -84,6 +84,10 @@ impl Ledger {
         }
     }
 
+    fn inference(&self, size: usize, run_us: u64) {
+        self.acc().inference(size, run_us);
+    }
+
     fn bad_connection(&self) {
         self.write(|r| r.refusal(None));
         self.acc().bad_connection();
@@ -349,17 +353,24 @@ async fn metrics_listener(
             })?;
     // A weak sender: the page must not keep the queue open at shutdown.
     let (acc, queue, workers) = (accounting.clone(), jobs.downgrade(), cfg.workers as u64);
+    let fleet = shared.fleet.clone();
     let capacity = jobs.max_capacity() as u64;
     let render: a2uav_common::http::Render = Arc::new(move || {
         let depth = queue
             .upgrade()
             .map_or(0, |tx| (tx.max_capacity() - tx.capacity()) as u64);
+        // Taken before the tally's lock, which the workers wait on.
+        let fleet = fleet
+            .as_ref()
+            .map(crate::control::snapshot)
+            .unwrap_or_default();
         crate::metrics::render(
             &acc.acc(),
             crate::metrics::Live {
                 queue_depth: depth,
                 queue_capacity: capacity,
                 workers,
+                fleet,
             },
         )
     });
@@ -662,8 +673,13 @@ fn worker(
 
 /// The second stage: classifies a prepared batch and records its outcomes.
 fn infer(clf: &mut Classifier, batch: Vec<Job>, prepared: Prepared, accounting: &SharedAccounting) {
+    let started = std::time::Instant::now();
     let preds = clf.classify_prepared(prepared);
+    let run_us = u64::try_from(started.elapsed().as_micros()).unwrap_or(u64::MAX);
     let completion_us = now_us();
+    // After the completion stamp: a scrape holding the tally's lock must
+    // not add to the tasks' latency.
+    accounting.inference(batch.len(), run_us);
     // A failed batch counts every task in it as undecodable.
     let predicted: Vec<Option<u16>> = match preds {
             Ok(preds) => batch

@@ -305,12 +305,7 @@ impl Daemon {
     }
 
     fn find(&self, event: &str) -> Option<Value> {
-        self.events
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .iter()
-            .find(|v| v["event"] == event)
-            .cloned()
+        self.all(event).into_iter().next()
     }
 
     /// Waits for `event`; fails when the daemon exits or `within` passes.
@@ -376,7 +371,11 @@ fn testbed_fleet(
         u.data_addr = format!("{}:7100", Topology::node_addr(Node::Uav(u.id)));
         u.transport = transport;
     }
-    let dir = certs.or_else(|| fleet.certs_dir(fleet_path));
+    // Made absolute: the copy is written into the run folder, where a
+    // relative folder would be read beside the copy instead.
+    let dir = certs
+        .or_else(|| fleet.certs_dir(fleet_path))
+        .map(|d| std::path::absolute(&d).unwrap_or(d));
     f.quic = None;
     f.certs = dir.map(|dir| CertsSection { dir });
     if let Some(m) = f.mavlink.as_mut() {
@@ -839,5 +838,17 @@ mod tests {
         let text = toml::to_string(&t).unwrap();
         let back: Fleet = a2uav_common::config::parse_toml(Path::new("fleet.toml"), &text).unwrap();
         assert_eq!(back, t);
+    }
+
+    #[test]
+    fn the_fleets_own_relative_certificate_folder_is_made_absolute() {
+        // `config/fleet-mavlink.toml` says `[certs] dir = "certs"`; given
+        // by a relative path, the copy must still point at config/certs.
+        let path = Path::new("../config/fleet-mavlink.toml");
+        let f: Fleet = a2uav_common::config::load_toml(path).unwrap();
+        let t = testbed_fleet(&f, path, Transport::Tcp, None);
+        let dir = &t.certs.as_ref().unwrap().dir;
+        assert!(dir.is_absolute(), "{}", dir.display());
+        assert_eq!(*dir, std::path::absolute("../config/certs").unwrap());
     }
 }

@@ -149,7 +149,7 @@ fn prepare(
     levels: &[CompressionLevel],
     spec: &ModelSpec,
 ) -> Result<(Vec<u32>, Vec<f32>), String> {
-    let len = 3 * (spec.input_size as usize).pow(2);
+    let len = spec.tensor_len();
     let per_level: Vec<Result<(u32, Vec<f32>), String>> = levels
         .par_iter()
         .map_init(

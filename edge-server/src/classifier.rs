@@ -298,8 +298,7 @@ impl Classifier {
 
     /// Floats in one preprocessed image.
     pub fn image_len(&self) -> usize {
-        let s = self.spec.input_size as usize;
-        3 * s * s
+        self.spec.tensor_len()
     }
 
     /// Decodes and preprocesses one JPEG into `out` (see [`Self::image_len`]).
@@ -402,8 +401,7 @@ impl Prepared {
     /// replacing what the batch held.
     pub fn fill(&mut self, spec: &ModelSpec, jpegs: &[&[u8]]) {
         use rayon::prelude::*;
-        let s = spec.input_size as usize;
-        let len = 3 * s * s;
+        let len = spec.tensor_len();
         let scratch = &mut self.tensors;
         scratch.clear();
         scratch.resize(jpegs.len() * len, 0.0);
@@ -423,15 +421,6 @@ impl Prepared {
             }
         }
         scratch.truncate(good * len);
-    }
-
-    /// Images in the batch, good or not.
-    pub fn len(&self) -> usize {
-        self.slots.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.slots.is_empty()
     }
 }
 

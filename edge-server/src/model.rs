@@ -127,6 +127,11 @@ pub fn a2uav_home() -> PathBuf {
 }
 
 impl ModelSpec {
+    /// Floats in one preprocessed image: 3 channels of `input_size`².
+    pub fn tensor_len(&self) -> usize {
+        3 * (self.input_size as usize).pow(2)
+    }
+
     /// Resolves a path from the TOML: absolute as is; relative, next to the
     /// TOML file `spec_path`, then in `$A2UAV_HOME/models`.
     pub fn resolve(spec_path: &Path, file: &Path) -> Result<PathBuf, Vec<PathBuf>> {

@@ -155,8 +155,8 @@ fn geometry(w: u32, h: u32, spec: &ModelSpec) -> (u32, u32, u32, u32) {
 /// Writes `(x − mean) / std` of interleaved RGB `pixels` (S·S of them) into
 /// `out` as CHW.
 fn normalise(pixels: &[u8], spec: &ModelSpec, out: &mut [f32]) {
-    let plane = (spec.input_size * spec.input_size) as usize;
-    debug_assert_eq!(out.len(), 3 * plane);
+    let plane = spec.tensor_len() / 3;
+    debug_assert_eq!(out.len(), spec.tensor_len());
     let inv = spec.std.map(|s| 1.0 / s);
     let (r, rest) = out.split_at_mut(plane);
     let (g, b) = rest.split_at_mut(plane);
@@ -347,8 +347,9 @@ mod tests {
     #[test]
     fn the_fast_path_agrees_with_the_reference_on_a_smooth_image() {
         // Large frame: scaled decode (4/8) + SIMD crop-resize against full
-        // decode + triangle resize; on a smooth image they must agree to a
-        // few grey levels, so a misplaced crop or a wrong scale shows.
+        // decode + triangle resize. Measured: they differ by at most one
+        // grey level. The gradient rises about 0.56 levels per output pixel
+        // across, so a crop two or more pixels off, or a wrong scale, fails.
         let sp = spec(224, 256);
         let bytes = jpeg(&gradient(1920, 1080));
         let (mut fast, mut slow) = (vec![0.0; 3 * 224 * 224], vec![0.0; 3 * 224 * 224]);
@@ -359,8 +360,7 @@ mod tests {
             .zip(&slow)
             .map(|(a, b)| (a - b).abs() * 128.0)
             .fold(0.0f32, f32::max);
-        eprintln!("largest difference {worst} grey levels");
-        assert!(worst < 4.0, "largest difference {worst} grey levels");
+        assert!(worst <= 1.0, "largest difference {worst} grey levels");
     }
 
     #[test]

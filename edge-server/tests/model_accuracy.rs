@@ -20,16 +20,25 @@ pub fn dataset_dir() -> PathBuf {
         .join("imagenet-sample")
 }
 
-#[test]
-fn efficientnet_lite0_top1_on_imagenet_sample() {
+fn lite0() -> Classifier {
     let spec = repo().join("config/models/efficientnet-lite0.toml");
-    let mut clf =
-        Classifier::load(&spec, 0).unwrap_or_else(|e| panic!("{e}\n(run deploy/setup.sh first)"));
+    Classifier::load(&spec, 0).unwrap_or_else(|e| panic!("{e}\n(run deploy/setup.sh first)"))
+}
+
+/// The sample's images, sorted.
+fn sample_files() -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dataset_dir())
         .expect("dataset folder")
         .map(|e| e.expect("dir entry").path())
         .collect();
     files.sort();
+    files
+}
+
+#[test]
+fn efficientnet_lite0_top1_on_imagenet_sample() {
+    let mut clf = lite0();
+    let files = sample_files();
     assert!(
         files.len() >= 700,
         "expected the 800-image sample, found {}",
@@ -77,14 +86,8 @@ fn fast_preprocessing_keeps_top1_within_half_a_point() {
     use a2uav_edge::preprocess::{
         decode_for_model, decode_jpeg, jpeg_to_tensor, reference_jpeg_to_tensor,
     };
-    let spec = repo().join("config/models/efficientnet-lite0.toml");
-    let mut clf =
-        Classifier::load(&spec, 0).unwrap_or_else(|e| panic!("{e}\n(run deploy/setup.sh first)"));
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dataset_dir())
-        .expect("dataset folder")
-        .map(|e| e.expect("dir entry").path())
-        .collect();
-    files.sort();
+    let mut clf = lite0();
+    let files = sample_files();
     assert!(files.len() >= 700, "expected the 800-image sample");
     let len = clf.image_len();
     let (mut fast_ok, mut ref_ok, mut same, mut total) = (0usize, 0usize, 0usize, 0usize);

@@ -747,6 +747,19 @@ fn lvl(l: u32) -> CompressionLevel {
     CompressionLevel::new(l).unwrap()
 }
 
+/// UAV `uav`'s agent answers with `A2_LEVEL` = `v` (PARAM_VALUE).
+fn echo_level(s: &mut Sim, uav: u8, v: Option<CompressionLevel>) {
+    let msg = level_param::level_value(v);
+    s.core.handle(
+        s.now(),
+        Input::Mavlink {
+            from: (uav, AGENT_COMPONENT),
+            msg: &msg,
+        },
+    );
+    s.drain();
+}
+
 #[test]
 fn a_level_is_sent_again_until_its_value_is_echoed_and_given_up_after_five_sends() {
     let mut s = Sim::new();
@@ -763,17 +776,8 @@ fn a_level_is_sent_again_until_its_value_is_echoed_and_given_up_after_five_sends
     // UAV 3 echoes an old value first (not a confirmation), then 70.
     s.advance_to(ms(600));
     assert_eq!(level_sets(&s.actions, 3).len(), 2, "resent after 500 ms");
-    let from3 = (3, AGENT_COMPONENT);
     for v in [Some(lvl(40)), Some(lvl(70))] {
-        let msg = level_param::level_value(v);
-        s.core.handle(
-            s.now(),
-            Input::Mavlink {
-                from: from3,
-                msg: &msg,
-            },
-        );
-        s.drain();
+        echo_level(&mut s, 3, v);
     }
     let applied = s.events("level_applied");
     assert_eq!(applied.len(), 1, "{applied:?}");
@@ -817,16 +821,7 @@ fn a_newer_level_replaces_one_in_flight_and_link_reports_come_out() {
         s.drain();
     }
     // The echo of the first is not the second's confirmation.
-    let msg = level_param::level_value(Some(lvl(60)));
-    let from3 = (3, AGENT_COMPONENT);
-    s.core.handle(
-        s.now(),
-        Input::Mavlink {
-            from: from3,
-            msg: &msg,
-        },
-    );
-    s.drain();
+    echo_level(&mut s, 3, Some(lvl(60)));
     assert!(s.events("level_applied").is_empty());
     s.advance_to(ms(700));
     assert_eq!(level_sets(&s.actions, 3), [lvl(60), lvl(80), lvl(80)]);
@@ -840,7 +835,7 @@ fn a_newer_level_replaces_one_in_flight_and_link_reports_come_out() {
     s.core.handle(
         s.now(),
         Input::Mavlink {
-            from: from3,
+            from: (3, AGENT_COMPONENT),
             msg: &report,
         },
     );

@@ -1047,6 +1047,31 @@ fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
         assert!(Instant::now() < deadline, "no task from the watcher");
     }
 
+    // The same listener's `/metrics`, read by Prometheus's own parser: the
+    // control plane's view of a mission edge (every UAV alive, heard,
+    // with a battery), the plan counted once, the watcher's tasks counted.
+    let page = a2uav_tests::scrape(&addr);
+    let at = |name: &str, labels: &[(&str, &str)]| a2uav_tests::sample(&page, name, labels);
+    for id in ids {
+        let uav = id.to_string();
+        let u = [("uav", uav.as_str())];
+        assert_eq!(at("a2uav_uav_alive", &u), Some(1.0), "UAV {id}");
+        let age = at("a2uav_uav_heartbeat_age_seconds", &u).unwrap();
+        assert!((0.0..5.0).contains(&age), "UAV {id}: heartbeat age {age}");
+        let battery = at("a2uav_uav_battery_ratio", &u).unwrap();
+        assert!(
+            battery > 0.0 && battery <= 1.0,
+            "UAV {id}: battery {battery}"
+        );
+        assert_eq!(at("a2uav_uav_losses_total", &u), Some(0.0), "UAV {id}");
+    }
+    assert_eq!(at("a2uav_events_total", &[("event", "plan")]), Some(1.0));
+    assert!(at("a2uav_events_total", &[("event", "plan_pushed")]).unwrap() >= 1.0);
+    assert_eq!(at("a2uav_events_total", &[("event", "repair")]), None);
+    let w = watcher.to_string();
+    assert!(at("a2uav_uav_tasks_delivered_total", &[("uav", w.as_str())]).unwrap() >= 1.0);
+    assert!(at("a2uav_inference_batch_size_count", &[]).unwrap() >= 1.0);
+
     let shot = f.dir.path("dashboard.png");
     let out = std::process::Command::new(a2uav_tests::python())
         .arg(repo().join("tests/dashboard/check.py"))

@@ -69,7 +69,10 @@ pub async fn serve(
         Some(r) => router(render).merge(r),
         None => router(render),
     };
-    axum::serve(listener, routes)
+    // The peer's address reaches the handlers (the dashboard caps event
+    // streams per address).
+    let app = routes.into_make_service_with_connect_info::<std::net::SocketAddr>();
+    axum::serve(listener, app)
         .with_graceful_shutdown(shutdown)
         .await
 }

@@ -143,6 +143,10 @@ impl Collector for Snapshot {
                 let labels = [("target", t.to_string())];
                 ConstCounter::new(get(c)).encode(fam.encode_family(&labels)?)?;
             }
+            if !r.other_targets.is_zero() {
+                let labels = [("target", "other".to_string())];
+                ConstCounter::new(get(&r.other_targets)).encode(fam.encode_family(&labels)?)?;
+            }
             let name = format!("a2uav_uav_tasks_{what}");
             let mut fam = enc.encode_descriptor(
                 &name,
@@ -153,6 +157,10 @@ impl Collector for Snapshot {
             for (u, c) in &r.per_uav {
                 let labels = [("uav", u.to_string())];
                 ConstCounter::new(get(c)).encode(fam.encode_family(&labels)?)?;
+            }
+            if !r.other_uavs.is_zero() {
+                let labels = [("uav", "other".to_string())];
+                ConstCounter::new(get(&r.other_uavs)).encode(fam.encode_family(&labels)?)?;
             }
         }
         // A gauge: a late task fills its gap, so the count can fall.
@@ -420,6 +428,32 @@ mod tests {
         // Without a mission there is no fleet family at all.
         let bare = render(&acc, Live::default());
         assert!(!bare.contains("a2uav_uav_alive"), "{bare}");
+    }
+
+    #[test]
+    fn ids_past_the_tallys_bound_are_one_other_series() {
+        let mut acc = Accounting::new(100_000, DeadlineMode::Arrival);
+        let n = u32::try_from(crate::report::MAX_SLICES).unwrap() + 3;
+        for i in 0..n {
+            acc.record(&outcome(i, 0, i, 1_000, true));
+        }
+        let page = render(&acc, Live::default());
+        let series = |family: &str| page.lines().filter(|l| l.starts_with(family)).count();
+        // One series per kept id plus `other`, however many ids were sent.
+        let bound = crate::report::MAX_SLICES + 1;
+        assert_eq!(series("a2uav_uav_tasks_delivered_total{"), bound);
+        assert_eq!(series("a2uav_target_tasks_delivered_total{"), bound);
+        assert_eq!(series("a2uav_uav_tasks_missing{"), bound - 1);
+        for line in [
+            "a2uav_uav_tasks_delivered_total{uav=\"other\"} 3",
+            "a2uav_target_tasks_accomplished_total{target=\"other\"} 3",
+        ] {
+            assert!(page.lines().any(|l| l == line), "no line {line:?}");
+        }
+        // Below the bound there is no `other` series.
+        let mut small = Accounting::new(100_000, DeadlineMode::Arrival);
+        small.record(&outcome(1, 0, 1, 1_000, true));
+        assert!(!render(&small, Live::default()).contains("\"other\""));
     }
 
     fn uav(

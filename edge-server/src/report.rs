@@ -50,6 +50,10 @@ pub struct Counts {
 }
 
 impl Counts {
+    pub fn is_zero(&self) -> bool {
+        *self == Counts::default()
+    }
+
     fn add(&mut self, on_time: bool, o: &Outcome) {
         self.delivered += 1;
         if !on_time {
@@ -197,6 +201,15 @@ impl Inference {
     }
 }
 
+/// Distinct origin UAVs, and distinct targets, the tally keeps a slice of
+/// each. Both ids come from the task frames, and a plain-TCP peer can
+/// write any: without a bound each new id would grow the tally, the
+/// report and `/metrics` by one series for as long as the edge runs.
+/// MAVLink system ids bound a real fleet to 255 UAVs; the paper's largest
+/// missions have 50 targets. Tasks beyond the bound count in the overall
+/// figures and in one `other` slice per dimension.
+pub const MAX_SLICES: usize = 1024;
+
 /// The running tally.
 #[derive(Debug)]
 pub struct Accounting {
@@ -205,6 +218,9 @@ pub struct Accounting {
     overall: Counts,
     per_target: BTreeMap<u32, Counts>,
     per_uav: BTreeMap<u32, Counts>,
+    /// Tasks of targets, and of origins, past [`MAX_SLICES`].
+    other_targets: Counts,
+    other_uavs: Counts,
     per_class: BTreeMap<u16, ClassCounts>,
     arrival: Histogram<u64>,
     completion: Histogram<u64>,
@@ -214,6 +230,18 @@ pub struct Accounting {
     refusals: BTreeMap<Refusal, u64>,
     sequences: BTreeMap<u32, Sequence>,
     inference: Inference,
+}
+
+/// The slice of `id`, or `other` once `slices` holds [`MAX_SLICES`] others.
+fn slice<'a>(
+    slices: &'a mut BTreeMap<u32, Counts>,
+    other: &'a mut Counts,
+    id: u32,
+) -> &'a mut Counts {
+    if slices.len() >= MAX_SLICES && !slices.contains_key(&id) {
+        return other;
+    }
+    slices.entry(id).or_default()
 }
 
 /// Which of one origin's task ids reached the edge. Agents number their
@@ -238,6 +266,14 @@ pub struct Report {
     pub accuracy: Option<f64>,
     pub per_target: BTreeMap<u32, Counts>,
     pub per_uav: BTreeMap<u32, Counts>,
+    /// Tasks of targets past the first [`MAX_SLICES`] distinct ones
+    /// (absent while zero).
+    #[serde(skip_serializing_if = "Counts::is_zero")]
+    pub other_targets: Counts,
+    /// Tasks of origin UAVs past the first [`MAX_SLICES`] distinct ones
+    /// (absent while zero; their task ids are not followed).
+    #[serde(skip_serializing_if = "Counts::is_zero")]
+    pub other_uavs: Counts,
     /// Top-1 per ground-truth class index: which classes suffer from compression.
     pub per_class: BTreeMap<u16, ClassCounts>,
     /// Creation → arrival at the edge.
@@ -267,6 +303,8 @@ impl Accounting {
             overall: Counts::default(),
             per_target: BTreeMap::new(),
             per_uav: BTreeMap::new(),
+            other_targets: Counts::default(),
+            other_uavs: Counts::default(),
             per_class: BTreeMap::new(),
             arrival: hist(),
             completion: hist(),
@@ -286,16 +324,19 @@ impl Accounting {
         };
         let ok = on_time(o.created_us, at, self.deadline_us);
         self.overall.add(ok, o);
-        self.per_target.entry(o.target_id).or_default().add(ok, o);
-        self.per_uav.entry(o.origin_uav).or_default().add(ok, o);
-        let seq = self.sequences.entry(o.origin_uav).or_default();
-        seq.highest_task_id = if seq.received == 0 {
-            o.task_id
-        } else {
-            seq.highest_task_id.max(o.task_id)
-        };
-        seq.received += 1;
-        seq.missing = (seq.highest_task_id + 1).saturating_sub(seq.received);
+        slice(&mut self.per_target, &mut self.other_targets, o.target_id).add(ok, o);
+        let known = self.per_uav.contains_key(&o.origin_uav);
+        slice(&mut self.per_uav, &mut self.other_uavs, o.origin_uav).add(ok, o);
+        if known || self.per_uav.contains_key(&o.origin_uav) {
+            let seq = self.sequences.entry(o.origin_uav).or_default();
+            seq.highest_task_id = if seq.received == 0 {
+                o.task_id
+            } else {
+                seq.highest_task_id.max(o.task_id)
+            };
+            seq.received += 1;
+            seq.missing = (seq.highest_task_id + 1).saturating_sub(seq.received);
+        }
         if let (Some(pred), Some(gt)) = (o.predicted, o.ground_truth) {
             let c = self.per_class.entry(gt).or_default();
             c.labelled += 1;
@@ -355,6 +396,8 @@ impl Accounting {
             overall: self.overall.clone(),
             per_target: self.per_target.clone(),
             per_uav: self.per_uav.clone(),
+            other_targets: self.other_targets.clone(),
+            other_uavs: self.other_uavs.clone(),
             per_class: self.per_class.clone(),
             arrival_latency: summarize(&self.arrival),
             completion_latency: summarize(&self.completion),
@@ -414,8 +457,14 @@ impl Report {
         for (t, c) in &self.per_target {
             row(format!("target {t}"), c);
         }
+        if !self.other_targets.is_zero() {
+            row("other targets".into(), &self.other_targets);
+        }
         for (u, c) in &self.per_uav {
             row(format!("uav {u}"), c);
+        }
+        if !self.other_uavs.is_zero() {
+            row("other uavs".into(), &self.other_uavs);
         }
         row("overall".into(), &self.overall);
         for (name, l) in [
@@ -486,6 +535,37 @@ mod tests {
             }
         );
         assert!(r.table().contains("target 10"));
+    }
+
+    #[test]
+    fn ids_past_the_bound_share_one_other_slice() {
+        let mut a = Accounting::new(100_000, DeadlineMode::Arrival);
+        // A peer writing a new origin and target on every frame.
+        let n = u32::try_from(MAX_SLICES).unwrap() + 5;
+        for i in 0..n {
+            a.record(&o(i, 0, 1_000, Some(1), Some(1)));
+        }
+        // A known origin keeps its slice after the bound is reached.
+        a.record(&o(0, 0, 1_000, Some(1), Some(1)));
+        let r = a.report();
+        assert_eq!(r.overall.delivered, u64::from(n) + 1);
+        assert_eq!(r.per_uav.len(), MAX_SLICES);
+        assert_eq!(r.per_target.len(), MAX_SLICES);
+        assert_eq!(r.sequences.len(), MAX_SLICES);
+        assert_eq!(r.per_uav[&0].delivered, 2);
+        assert_eq!(r.other_uavs.delivered, 5);
+        assert_eq!(r.other_targets.delivered, 5);
+        assert!(!r.sequences.contains_key(&(n - 1)));
+        let total: u64 = r.per_uav.values().map(|c| c.delivered).sum();
+        assert_eq!(total + r.other_uavs.delivered, r.overall.delivered);
+        let table = r.table();
+        assert!(table.contains("other uavs") && table.contains("other targets"));
+        let json = serde_json::to_value(&r).unwrap();
+        assert_eq!(json["other_uavs"]["delivered"], 5);
+        // Below the bound the report has no such field.
+        let small = Accounting::new(100_000, DeadlineMode::Arrival).report();
+        let json = serde_json::to_value(&small).unwrap();
+        assert!(json.get("other_uavs").is_none() && json.get("other_targets").is_none());
     }
 
     #[test]

@@ -403,7 +403,9 @@ fn dashboard(
     cfg: &ServeConfig,
     shared: &crate::config::Shared,
 ) -> (axum::Router, tokio::task::JoinHandle<()>) {
-    use crate::dashboard::routes::{Context, MAX_STREAMS, router};
+    use crate::dashboard::routes::{
+        Context, MAX_STREAMS, MAX_STREAMS_PER_PEER, StreamSlots, router,
+    };
     let (tx, rx) = watch::channel::<Arc<str>>(Arc::from("{}"));
     let ctx = Context {
         live: live.clone(),
@@ -411,7 +413,7 @@ fn dashboard(
         operator: shared.operator.clone(),
         token: cfg.http_token.as_ref().map(|t| t.0.clone()),
         states: rx,
-        streams: Arc::new(tokio::sync::Semaphore::new(MAX_STREAMS)),
+        streams: StreamSlots::new(MAX_STREAMS, MAX_STREAMS_PER_PEER),
     };
     let (acc, sampler) = (Arc::downgrade(accounting), ctx.clone());
     let started = std::time::Instant::now();

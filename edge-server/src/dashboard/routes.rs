@@ -13,21 +13,25 @@
 //! and goes to the same queue as the control socket's commands. A request
 //! body is bounded ([`MAX_BODY`], 413 beyond); a body that is not a command
 //! is a 400 that names what is wrong; at most [`MAX_STREAMS`] event streams
-//! are open at once (503 beyond). Nothing a request does reaches the
+//! are open at once (503 beyond), and at most [`MAX_STREAMS_PER_PEER`] from
+//! one IP address (429 beyond), so one client cannot take every stream and
+//! lock the others out. Nothing a request does reaches the
 //! mission unless it is an authorised, well-formed command.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::net::{IpAddr, SocketAddr};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
 use axum::Router;
 use axum::body::Bytes;
-use axum::extract::{DefaultBodyLimit, State as Ctx};
+use axum::extract::{ConnectInfo, DefaultBodyLimit, State as Ctx};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde_json::{Value, json};
-use tokio::sync::{Semaphore, mpsc, oneshot, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 
 use super::Live;
 use crate::control::FleetState;
@@ -38,6 +42,9 @@ use crate::operator::{ANSWER_TIMEOUT, Request};
 pub const MAX_BODY: usize = 16 * 1024;
 /// Event streams open at once.
 pub const MAX_STREAMS: usize = 16;
+/// Event streams open at once from one IP address (a few tabs of one
+/// operator's browser).
+pub const MAX_STREAMS_PER_PEER: usize = 4;
 /// How long a write waits for room in the operator queue.
 pub const QUEUE_WAIT: Duration = Duration::from_secs(5);
 
@@ -58,7 +65,80 @@ pub struct Context {
     /// The newest state document, replaced once a second; the streams end
     /// when its sender (the sampler) does.
     pub states: watch::Receiver<Arc<str>>,
-    pub streams: Arc<Semaphore>,
+    pub streams: Arc<StreamSlots>,
+}
+
+/// The open event streams, in all and per peer address.
+#[derive(Debug)]
+pub struct StreamSlots {
+    total: usize,
+    per_peer: usize,
+    open: Mutex<HashMap<IpAddr, usize>>,
+}
+
+/// Why a stream was refused.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Full {
+    /// Every slot is taken.
+    All,
+    /// This peer holds its share.
+    Peer,
+}
+
+/// One open stream's slot, given back when dropped.
+#[derive(Debug)]
+pub struct Slot {
+    slots: Arc<StreamSlots>,
+    peer: IpAddr,
+}
+
+impl StreamSlots {
+    pub fn new(total: usize, per_peer: usize) -> Arc<Self> {
+        Arc::new(Self {
+            total,
+            per_peer,
+            open: Mutex::new(HashMap::new()),
+        })
+    }
+
+    /// A slot for a stream from `peer`, if both bounds allow one.
+    pub fn take(self: &Arc<Self>, peer: IpAddr) -> Result<Slot, Full> {
+        let mut open = self.open.lock().unwrap_or_else(PoisonError::into_inner);
+        if open.values().sum::<usize>() >= self.total {
+            return Err(Full::All);
+        }
+        let mine = open.entry(peer).or_default();
+        if *mine >= self.per_peer {
+            return Err(Full::Peer);
+        }
+        *mine += 1;
+        Ok(Slot {
+            slots: self.clone(),
+            peer,
+        })
+    }
+
+    /// Streams open now.
+    pub fn open(&self) -> usize {
+        let open = self.open.lock().unwrap_or_else(PoisonError::into_inner);
+        open.values().sum()
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        let mut open = self
+            .slots
+            .open
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
+        if let Some(n) = open.get_mut(&self.peer) {
+            *n -= 1;
+            if *n == 0 {
+                open.remove(&self.peer);
+            }
+        }
+    }
 }
 
 impl Context {
@@ -130,12 +210,21 @@ async fn state(Ctx(ctx): Ctx<Context>) -> Response {
         .into_response()
 }
 
-async fn events(Ctx(ctx): Ctx<Context>) -> Response {
-    let Ok(permit) = ctx.streams.clone().try_acquire_owned() else {
-        return json_response(
-            StatusCode::SERVICE_UNAVAILABLE,
-            &json!({ "error": format!("at most {MAX_STREAMS} event streams at once") }),
-        );
+async fn events(Ctx(ctx): Ctx<Context>, ConnectInfo(peer): ConnectInfo<SocketAddr>) -> Response {
+    let permit = match ctx.streams.take(peer.ip()) {
+        Ok(slot) => slot,
+        Err(Full::All) => {
+            return json_response(
+                StatusCode::SERVICE_UNAVAILABLE,
+                &json!({ "error": format!("at most {} event streams at once", ctx.streams.total) }),
+            );
+        }
+        Err(Full::Peer) => {
+            return json_response(
+                StatusCode::TOO_MANY_REQUESTS,
+                &json!({ "error": format!("at most {} event streams at once from one address", ctx.streams.per_peer) }),
+            );
+        }
     };
     let mut states = ctx.states.clone();
     let first = states.borrow_and_update().to_string();
@@ -272,7 +361,7 @@ mod tests {
     /// slots, and an operator queue that answers `{"ok": true}` (or none).
     async fn start(
         token: Option<&str>,
-        streams: usize,
+        streams: (usize, usize),
         operator: bool,
     ) -> (std::net::SocketAddr, watch::Sender<Arc<str>>) {
         let (tx, rx) = watch::channel::<Arc<str>>(Arc::from("{\"n\":0}"));
@@ -293,11 +382,14 @@ mod tests {
             operator: queue,
             token: token.map(str::to_string),
             states: rx,
-            streams: Arc::new(Semaphore::new(streams)),
+            streams: StreamSlots::new(streams.0, streams.1),
         };
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
-        tokio::spawn(async move { axum::serve(listener, router(ctx)).await });
+        tokio::spawn(async move {
+            let app = router(ctx).into_make_service_with_connect_info::<SocketAddr>();
+            axum::serve(listener, app).await
+        });
         (addr, tx)
     }
 
@@ -335,7 +427,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_read_only_dashboard_refuses_every_write() {
-        let (addr, _tx) = start(None, 1, true).await;
+        let (addr, _tx) = start(None, (1, 1), true).await;
         let r = exchange(addr, &post(Some(TOKEN), STATUS.len()), STATUS).await;
         assert!(r.starts_with("HTTP/1.1 403"), "{r}");
         assert!(r.contains("set http_token_file"), "{r}");
@@ -343,7 +435,7 @@ mod tests {
 
     #[tokio::test]
     async fn the_token_is_checked_before_the_body_is_read() {
-        let (addr, _tx) = start(Some(TOKEN), 1, true).await;
+        let (addr, _tx) = start(Some(TOKEN), (1, 1), true).await;
         // No token, a body declared far over the limit: 401, not 413.
         let r = exchange(addr, &post(None, 10 << 20), b"").await;
         assert!(r.starts_with("HTTP/1.1 401"), "{r}");
@@ -357,7 +449,7 @@ mod tests {
 
     #[tokio::test]
     async fn without_a_mission_a_good_write_is_a_503() {
-        let (addr, _tx) = start(Some(TOKEN), 1, false).await;
+        let (addr, _tx) = start(Some(TOKEN), (1, 1), false).await;
         let r = exchange(addr, &post(Some(TOKEN), STATUS.len()), STATUS).await;
         assert!(r.starts_with("HTTP/1.1 503"), "{r}");
         assert!(r.contains("serves no mission"), "{r}");
@@ -365,7 +457,7 @@ mod tests {
 
     #[tokio::test]
     async fn streams_are_capped_and_state_is_the_last_rendered_document() {
-        let (addr, tx) = start(None, 1, false).await;
+        let (addr, tx) = start(None, (1, 1), false).await;
         tx.send_replace(Arc::from("{\"n\":1}"));
         let get = |p: &str| format!("GET {p} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
         let r = exchange(addr, &get("/api/state"), b"").await;
@@ -409,6 +501,70 @@ mod tests {
             r.starts_with("HTTP/1.1 200") && r.contains("<title>A²-UAV edge</title>"),
             "{r}"
         );
+    }
+
+    #[test]
+    fn slots_bound_each_peer_and_the_whole() {
+        let slots = StreamSlots::new(3, 2);
+        let (a, b, c): (IpAddr, IpAddr, IpAddr) = (
+            "10.0.0.1".parse().unwrap(),
+            "10.0.0.2".parse().unwrap(),
+            "10.0.0.3".parse().unwrap(),
+        );
+        let a1 = slots.take(a).unwrap();
+        let a2 = slots.take(a).unwrap();
+        assert_eq!(slots.take(a).unwrap_err(), Full::Peer);
+        let b1 = slots.take(b).unwrap();
+        assert_eq!(slots.open(), 3);
+        assert_eq!(slots.take(c).unwrap_err(), Full::All);
+        drop(a1);
+        assert_eq!(slots.open(), 2);
+        let c1 = slots.take(c).unwrap();
+        assert_eq!(slots.take(a).unwrap_err(), Full::All);
+        drop((a2, b1, c1));
+        assert_eq!(slots.open(), 0);
+        assert!(slots.open.lock().unwrap().is_empty(), "no peer left behind");
+        let _a = slots.take(a).unwrap();
+    }
+
+    /// Opens `/api/events` from `from` and reads the head of the answer.
+    async fn open_stream(
+        addr: std::net::SocketAddr,
+        from: &str,
+    ) -> (tokio::net::TcpStream, String) {
+        let sock = tokio::net::TcpSocket::new_v4().unwrap();
+        sock.bind(format!("{from}:0").parse().unwrap()).unwrap();
+        let mut s = sock.connect(addr).await.unwrap();
+        s.write_all(b"GET /api/events HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let mut buf = vec![0u8; 4096];
+        let mut seen = String::new();
+        while !seen.contains("\r\n\r\n") {
+            let n = read(&mut s, &mut buf).await;
+            assert!(n > 0, "{seen}");
+            seen += &String::from_utf8_lossy(&buf[..n]);
+        }
+        (s, seen)
+    }
+
+    #[tokio::test]
+    async fn one_address_cannot_take_every_stream() {
+        let (addr, _tx) = start(None, (3, 2), false).await;
+        let (_s1, h1) = open_stream(addr, "127.0.0.1").await;
+        let (_s2, h2) = open_stream(addr, "127.0.0.1").await;
+        assert!(
+            h1.starts_with("HTTP/1.1 200") && h2.starts_with("HTTP/1.1 200"),
+            "{h1}{h2}"
+        );
+        let (_s3, h3) = open_stream(addr, "127.0.0.1").await;
+        assert!(h3.starts_with("HTTP/1.1 429"), "{h3}");
+        assert!(h3.contains("from one address"), "{h3}");
+        // Another address still gets the last slot; then every slot is taken.
+        let (_s4, h4) = open_stream(addr, "127.0.0.2").await;
+        assert!(h4.starts_with("HTTP/1.1 200"), "{h4}");
+        let (_s5, h5) = open_stream(addr, "127.0.0.3").await;
+        assert!(h5.starts_with("HTTP/1.1 503"), "{h5}");
     }
 
     #[test]

@@ -10,10 +10,8 @@
 //!
 //! Events (plans, losses) also reach the dashboard, synchronously, but
 //! they are rare; no per-task work is added by the listener, so its cost
-//! does not grow with the task rate. The figure to compare it with is the
-//! edge's CPU at 96 tasks/s: on 2 cores the edge is saturated well below
-//! that (docs/benchmarks.md: 79–85 tasks/s), i.e. 2 CPU-seconds per
-//! second.
+//! does not grow with the task rate. `listener_cost` measures the same
+//! listener on a loaded edge (96 tasks/s), with and without it.
 
 use std::collections::BTreeMap;
 use std::time::Instant;

@@ -1241,5 +1241,45 @@ fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
         "{names:?}"
     );
     assert!(names.contains(&"target_added"), "{names:?}");
+
+    // Four pages from one address get their event streams, a fifth a 429;
+    // the open streams do not hold up the edge's stop, and each ends.
+    let open = || {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(&addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        s.write_all(b"GET /api/events HTTP/1.1\r\nHost: x\r\n\r\n")
+            .unwrap();
+        let (mut head, mut buf) = (Vec::new(), [0u8; 4096]);
+        while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+            let n = s.read(&mut buf).expect("no answer to /api/events");
+            assert!(n > 0, "closed: {}", String::from_utf8_lossy(&head));
+            head.extend_from_slice(&buf[..n]);
+        }
+        (s, String::from_utf8_lossy(&head).into_owned())
+    };
+    let mut pages = Vec::new();
+    for _ in 0..4 {
+        let (s, head) = open();
+        assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+        pages.push(s);
+    }
+    let (_fifth, head) = open();
+    assert!(head.starts_with("HTTP/1.1 429"), "{head}");
     let _ = stop(f);
+    for mut s in pages {
+        use std::io::Read;
+        let mut rest = Vec::new();
+        // Ends (EOF or reset), never stalls: the read timeout would fail it.
+        match s.read_to_end(&mut rest) {
+            Ok(_) => {}
+            Err(e) => assert!(
+                !matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ),
+                "an event stream outlived the edge: {e}"
+            ),
+        }
+    }
 }

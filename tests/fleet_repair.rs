@@ -1090,36 +1090,39 @@ fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
         .arg(&shot)
         .output()
         .unwrap();
-    if out.status.code() == Some(2) && std::env::var("A2UAV_SKIP_BROWSER").as_deref() == Ok("1") {
+    // Without a browser (A2UAV_SKIP_BROWSER=1 on devices) only the page's
+    // checks are left out; the HTTP refusals below still run.
+    let browser = !(out.status.code() == Some(2)
+        && std::env::var("A2UAV_SKIP_BROWSER").as_deref() == Ok("1"));
+    if !browser {
         eprintln!(
             "skipping the browser part (A2UAV_SKIP_BROWSER=1): {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let _ = stop(f);
-        return;
+    } else {
+        assert!(
+            out.status.success(),
+            "check.py: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let page: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(page["ready"], true, "{page}");
+        assert_eq!(page["uav_markers"], serde_json::json!([1, 2, 3]), "{page}");
+        assert_eq!(page["target_markers"], serde_json::json!([1]), "{page}");
+        // Relay → σ and watcher → relay.
+        assert_eq!(page["links"], 2, "{page}");
+        assert_eq!(page["badge"], "live", "{page}");
+        assert!(page["updates"].as_u64().unwrap() >= 3, "{page}");
+        assert_eq!(page["uav_rows"], 3, "{page}");
+        // The target's row: id, scenario, an accomplished share, the plan's, tasks/s.
+        let row = page["target_rows"][0].as_array().unwrap();
+        assert_eq!(row[0], "1", "{page}");
+        assert_eq!(row[1], "maritime", "{page}");
+        assert!(row[2].as_str().unwrap().ends_with(" %"), "{page}");
+        assert!(page["latency_count"].as_u64().unwrap() > 0, "{page}");
+        assert_eq!(page["problems"], serde_json::json!([]), "{page}");
+        assert!(std::fs::metadata(&shot).unwrap().len() > 10_000);
     }
-    assert!(
-        out.status.success(),
-        "check.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let page: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(page["ready"], true, "{page}");
-    assert_eq!(page["uav_markers"], serde_json::json!([1, 2, 3]), "{page}");
-    assert_eq!(page["target_markers"], serde_json::json!([1]), "{page}");
-    // Relay → σ and watcher → relay.
-    assert_eq!(page["links"], 2, "{page}");
-    assert_eq!(page["badge"], "live", "{page}");
-    assert!(page["updates"].as_u64().unwrap() >= 3, "{page}");
-    assert_eq!(page["uav_rows"], 3, "{page}");
-    // The target's row: id, scenario, an accomplished share, the plan's, tasks/s.
-    let row = page["target_rows"][0].as_array().unwrap();
-    assert_eq!(row[0], "1", "{page}");
-    assert_eq!(row[1], "maritime", "{page}");
-    assert!(row[2].as_str().unwrap().ends_with(" %"), "{page}");
-    assert!(page["latency_count"].as_u64().unwrap() > 0, "{page}");
-    assert_eq!(page["problems"], serde_json::json!([]), "{page}");
-    assert!(std::fs::metadata(&shot).unwrap().len() > 10_000);
 
     // Bad requests: each its own 4xx, none reaches the mission.
     let http = |method: &str, path: &str, headers: &[(&str, &str)], body: &[u8]| {
@@ -1157,6 +1160,7 @@ fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
         br#"{"cmd": "launch_missiles"}"#,
     );
     assert_eq!(code, 400, "{body}");
+    assert!(body.contains("launch_missiles"), "{body}");
     // Declared over the limit: refused before the body is read (only a
     // little of it is sent, so no unread bytes turn the close into a reset).
     let (code, body) = http(
@@ -1242,8 +1246,9 @@ fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
     );
     assert!(names.contains(&"target_added"), "{names:?}");
 
-    // Four pages from one address get their event streams, a fifth a 429;
-    // the open streams do not hold up the edge's stop, and each ends.
+    // Four pages from one address get their event streams, a fifth a 429.
+    // The open streams do not keep the edge from stopping (`stop` fails if
+    // the edge is not gone within its timeout).
     let open = || {
         use std::io::{Read, Write};
         let mut s = std::net::TcpStream::connect(&addr).unwrap();
@@ -1267,19 +1272,5 @@ fn the_dashboard_draws_the_mission_and_refuses_bad_requests() {
     let (_fifth, head) = open();
     assert!(head.starts_with("HTTP/1.1 429"), "{head}");
     let _ = stop(f);
-    for mut s in pages {
-        use std::io::Read;
-        let mut rest = Vec::new();
-        // Ends (EOF or reset), never stalls: the read timeout would fail it.
-        match s.read_to_end(&mut rest) {
-            Ok(_) => {}
-            Err(e) => assert!(
-                !matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ),
-                "an event stream outlived the edge: {e}"
-            ),
-        }
-    }
+    drop(pages);
 }

@@ -186,6 +186,13 @@ fn run(frames: &[Vec<u8>], listener: bool, dir: &Path) -> Run {
             s.write_all(b"GET /api/events HTTP/1.1\r\nHost: x\r\n\r\n")
                 .expect("events");
             let (mut buf, mut n) = (vec![0u8; 64 * 1024], 0u64);
+            let mut head = Vec::new();
+            while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+                let k = s.read(&mut buf).expect("events: no answer");
+                assert!(k > 0, "events: closed");
+                head.extend_from_slice(&buf[..k]);
+            }
+            assert!(head.starts_with(b"HTTP/1.1 200"), "events refused");
             while !stop1.load(Ordering::Relaxed) {
                 if let Ok(k) = s.read(&mut buf) {
                     assert!(k > 0, "the event stream ended");
@@ -238,12 +245,18 @@ fn run(frames: &[Vec<u8>], listener: bool, dir: &Path) -> Run {
         up.write_all(&frame).expect("send");
     }
     drop(up);
-    // Until the last task is classified.
+    // Until the last task is classified (a lost one fails the run).
+    let deadline = Instant::now() + Duration::from_secs(60);
     let r = loop {
         let r = report(&edge, &report_file);
         if r["overall"]["delivered"].as_u64() == Some(n) {
             break r;
         }
+        assert!(
+            Instant::now() < deadline,
+            "only {} of {n} tasks classified",
+            r["overall"]["delivered"]
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
     let cpu1 = cpu_s(edge.id());
@@ -271,10 +284,12 @@ fn run(frames: &[Vec<u8>], listener: bool, dir: &Path) -> Run {
 
 /// Two-sided 95 % Student t quantile for `df` degrees of freedom.
 fn t95(df: usize) -> f64 {
-    const T: [f64; 10] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    const T: [f64; 20] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
     ];
-    T.get(df.saturating_sub(1)).copied().unwrap_or(2.0)
+    // Above 20 degrees of freedom 2.086 overstates the interval slightly.
+    T.get(df.saturating_sub(1)).copied().unwrap_or(2.086)
 }
 
 /// Prints the mean paired difference with its 95 % t interval, also as a

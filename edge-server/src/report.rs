@@ -207,7 +207,9 @@ impl Inference {
 /// report and `/metrics` by one series for as long as the edge runs.
 /// MAVLink system ids bound a real fleet to 255 UAVs; the paper's largest
 /// missions have 50 targets. Tasks beyond the bound count in the overall
-/// figures and in one `other` slice per dimension.
+/// figures and in one `other` slice per dimension. The fleet file's UAVs
+/// are kept whatever arrives first ([`Accounting::keep_uavs`]), so made-up
+/// origins cannot push the real fleet out of its slices.
 pub const MAX_SLICES: usize = 1024;
 
 /// The running tally.
@@ -218,12 +220,15 @@ pub struct Accounting {
     overall: Counts,
     per_target: BTreeMap<u32, Counts>,
     per_uav: BTreeMap<u32, Counts>,
+    /// Origins that get a slice past [`MAX_SLICES`] (the fleet's UAVs).
+    kept_uavs: std::collections::BTreeSet<u32>,
     /// Tasks of targets, and of origins, past [`MAX_SLICES`].
     other_targets: Counts,
     other_uavs: Counts,
     per_class: BTreeMap<u16, ClassCounts>,
     arrival: Histogram<u64>,
     completion: Histogram<u64>,
+    at_edge: Histogram<u64>,
     arrival_buckets: Buckets,
     completion_buckets: Buckets,
     bad_connections: u64,
@@ -232,13 +237,15 @@ pub struct Accounting {
     inference: Inference,
 }
 
-/// The slice of `id`, or `other` once `slices` holds [`MAX_SLICES`] others.
+/// The slice of `id`, or `other` once `slices` holds [`MAX_SLICES`] others
+/// (unless `id` is `kept`).
 fn slice<'a>(
     slices: &'a mut BTreeMap<u32, Counts>,
     other: &'a mut Counts,
     id: u32,
+    kept: bool,
 ) -> &'a mut Counts {
-    if slices.len() >= MAX_SLICES && !slices.contains_key(&id) {
+    if !kept && slices.len() >= MAX_SLICES && !slices.contains_key(&id) {
         return other;
     }
     slices.entry(id).or_default()
@@ -280,6 +287,10 @@ pub struct Report {
     pub arrival_latency: Latency,
     /// Creation → end of inference.
     pub completion_latency: Latency,
+    /// Arrival → end of inference: the time a task spent at the edge,
+    /// queued for a worker, decoded and classified. When the edge falls
+    /// behind its fleet, this is what grows.
+    pub edge_latency: Latency,
     /// Connections closed because the peer sent a malformed frame, plus
     /// QUIC handshakes and streams and TLS connections refused.
     pub bad_connections: u64,
@@ -303,11 +314,13 @@ impl Accounting {
             overall: Counts::default(),
             per_target: BTreeMap::new(),
             per_uav: BTreeMap::new(),
+            kept_uavs: std::collections::BTreeSet::new(),
             other_targets: Counts::default(),
             other_uavs: Counts::default(),
             per_class: BTreeMap::new(),
             arrival: hist(),
             completion: hist(),
+            at_edge: hist(),
             arrival_buckets: Buckets::default(),
             completion_buckets: Buckets::default(),
             bad_connections: 0,
@@ -317,6 +330,12 @@ impl Accounting {
         }
     }
 
+    /// Origins that keep their own slice past [`MAX_SLICES`]: the fleet's
+    /// UAVs, named before any task arrives.
+    pub fn keep_uavs(&mut self, ids: impl IntoIterator<Item = u32>) {
+        self.kept_uavs.extend(ids);
+    }
+
     pub fn record(&mut self, o: &Outcome) {
         let at = match self.mode {
             DeadlineMode::Arrival => o.arrival_us,
@@ -324,10 +343,16 @@ impl Accounting {
         };
         let ok = on_time(o.created_us, at, self.deadline_us);
         self.overall.add(ok, o);
-        slice(&mut self.per_target, &mut self.other_targets, o.target_id).add(ok, o);
-        let known = self.per_uav.contains_key(&o.origin_uav);
-        slice(&mut self.per_uav, &mut self.other_uavs, o.origin_uav).add(ok, o);
-        if known || self.per_uav.contains_key(&o.origin_uav) {
+        slice(
+            &mut self.per_target,
+            &mut self.other_targets,
+            o.target_id,
+            false,
+        )
+        .add(ok, o);
+        let kept = self.kept_uavs.contains(&o.origin_uav);
+        slice(&mut self.per_uav, &mut self.other_uavs, o.origin_uav, kept).add(ok, o);
+        if self.per_uav.contains_key(&o.origin_uav) {
             let seq = self.sequences.entry(o.origin_uav).or_default();
             seq.highest_task_id = if seq.received == 0 {
                 o.task_id
@@ -346,6 +371,8 @@ impl Accounting {
         let completion = o.completion_us.saturating_sub(o.created_us);
         self.arrival.saturating_record(arrival.max(1));
         self.completion.saturating_record(completion.max(1));
+        self.at_edge
+            .saturating_record(o.completion_us.saturating_sub(o.arrival_us).max(1));
         self.arrival_buckets.observe(arrival);
         self.completion_buckets.observe(completion);
     }
@@ -401,6 +428,7 @@ impl Accounting {
             per_class: self.per_class.clone(),
             arrival_latency: summarize(&self.arrival),
             completion_latency: summarize(&self.completion),
+            edge_latency: summarize(&self.at_edge),
             bad_connections: self.bad_connections,
             refusals: self.refusals.clone(),
             sequences: self.sequences.clone(),
@@ -470,6 +498,7 @@ impl Report {
         for (name, l) in [
             ("arrival", &self.arrival_latency),
             ("completion", &self.completion_latency),
+            ("at edge", &self.edge_latency),
         ] {
             let _ = writeln!(
                 s,
@@ -560,6 +589,18 @@ mod tests {
         assert_eq!(total + r.other_uavs.delivered, r.overall.delivered);
         let table = r.table();
         assert!(table.contains("other uavs") && table.contains("other targets"));
+        // A fleet UAV named up front keeps its slice, even after a peer
+        // has filled the bound with made-up origins.
+        let mut a = Accounting::new(100_000, DeadlineMode::Arrival);
+        a.keep_uavs([70_000]);
+        for i in 0..n {
+            a.record(&o(i, 0, 1_000, Some(1), Some(1)));
+        }
+        a.record(&o(70_000, 0, 1_000, Some(1), Some(1)));
+        let r = a.report();
+        assert_eq!(r.per_uav[&70_000].delivered, 1);
+        assert_eq!(r.sequences[&70_000].received, 1);
+        assert_eq!(r.other_uavs.delivered, 5);
         let json = serde_json::to_value(&r).unwrap();
         assert_eq!(json["other_uavs"]["delivered"], 5);
         // Below the bound the report has no such field.
@@ -613,5 +654,13 @@ mod tests {
         assert!((l.p50_ms - 50.0).abs() < 0.1, "{l:?}");
         assert!((l.p99_ms - 99.0).abs() < 0.1, "{l:?}");
         assert!((l.max_ms - 100.0).abs() < 0.1, "{l:?}");
+        // `o` completes 50 ms after arrival, whatever the arrival.
+        let e = a.report().edge_latency;
+        assert_eq!(e.count, 100);
+        assert!(
+            (e.p50_ms - 50.0).abs() < 0.1 && (e.max_ms - 50.0).abs() < 0.1,
+            "{e:?}"
+        );
+        assert!(a.report().table().contains("at edge"));
     }
 }

@@ -127,6 +127,9 @@ pub async fn run(
     mut report_requests: ReportRequests,
 ) -> Result<Report, ServeError> {
     let mut acc = Accounting::new(cfg.deadline_us, cfg.deadline_mode);
+    if let Some(tree) = &cfg.fleet_tree {
+        acc.keep_uavs(tree.iter().map(|(uav, _)| *uav));
+    }
     if let Some(r) = &cfg.record {
         // A restarted edge continues the report of the runs before it.
         let (tasks, run, path) = {

@@ -417,6 +417,10 @@ fn dashboard(
         token: cfg.http_token.as_ref().map(|t| t.0.clone()),
         states: rx,
         streams: StreamSlots::new(MAX_STREAMS, MAX_STREAMS_PER_PEER),
+        waits: (
+            crate::dashboard::routes::QUEUE_WAIT,
+            crate::operator::ANSWER_TIMEOUT,
+        ),
     };
     let (acc, sampler) = (Arc::downgrade(accounting), ctx.clone());
     let started = std::time::Instant::now();

@@ -36,7 +36,7 @@ use tokio::sync::{mpsc, oneshot, watch};
 use super::Live;
 use crate::control::FleetState;
 use crate::mission_edit::OperatorCommand;
-use crate::operator::{ANSWER_TIMEOUT, Request};
+use crate::operator::Request;
 
 /// Largest request body read, bytes (a command is well under 1 kB).
 pub const MAX_BODY: usize = 16 * 1024;
@@ -66,6 +66,9 @@ pub struct Context {
     /// when its sender (the sampler) does.
     pub states: watch::Receiver<Arc<str>>,
     pub streams: Arc<StreamSlots>,
+    /// How long a write waits for room in the operator queue, then for
+    /// the mission's answer ([`QUEUE_WAIT`], [`ANSWER_TIMEOUT`]).
+    pub waits: (Duration, Duration),
 }
 
 /// The open event streams, in all and per peer address.
@@ -326,7 +329,7 @@ async fn mission(Ctx(ctx): Ctx<Context>, request: axum::extract::Request) -> Res
         );
     };
     let (reply, answer) = oneshot::channel();
-    match tokio::time::timeout(QUEUE_WAIT, queue.send(Request { command, reply })).await {
+    match tokio::time::timeout(ctx.waits.0, queue.send(Request { command, reply })).await {
         Ok(Ok(())) => {}
         Ok(Err(_)) => {
             return json_response(
@@ -341,7 +344,7 @@ async fn mission(Ctx(ctx): Ctx<Context>, request: axum::extract::Request) -> Res
             );
         }
     }
-    match tokio::time::timeout(ANSWER_TIMEOUT, answer).await {
+    match tokio::time::timeout(ctx.waits.1, answer).await {
         Ok(Ok(v)) if v.get("ok") == Some(&Value::Bool(true)) => json_response(StatusCode::OK, &v),
         Ok(Ok(v)) => json_response(StatusCode::UNPROCESSABLE_ENTITY, &v),
         // Queued commands are not withdrawn: it may still be applied.
@@ -364,7 +367,6 @@ mod tests {
         streams: (usize, usize),
         operator: bool,
     ) -> (std::net::SocketAddr, watch::Sender<Arc<str>>) {
-        let (tx, rx) = watch::channel::<Arc<str>>(Arc::from("{\"n\":0}"));
         let queue = operator.then(|| {
             let (q, mut requests) = mpsc::channel::<Request>(1);
             tokio::spawn(async move {
@@ -376,6 +378,16 @@ mod tests {
             });
             q
         });
+        start_with(token, streams, queue).await
+    }
+
+    /// [`start`] with the given operator queue.
+    async fn start_with(
+        token: Option<&str>,
+        streams: (usize, usize),
+        queue: Option<mpsc::Sender<Request>>,
+    ) -> (std::net::SocketAddr, watch::Sender<Arc<str>>) {
+        let (tx, rx) = watch::channel::<Arc<str>>(Arc::from("{\"n\":0}"));
         let ctx = Context {
             live: Live::start(500.0),
             fleet: None,
@@ -383,6 +395,7 @@ mod tests {
             token: token.map(str::to_string),
             states: rx,
             streams: StreamSlots::new(streams.0, streams.1),
+            waits: (Duration::from_millis(200), Duration::from_millis(200)),
         };
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
@@ -445,6 +458,48 @@ mod tests {
         let r = exchange(addr, &post(Some(TOKEN), STATUS.len()), STATUS).await;
         assert!(r.starts_with("HTTP/1.1 200"), "{r}");
         assert!(r.contains("Status"), "{r}");
+    }
+
+    #[tokio::test]
+    async fn a_chunked_body_over_the_limit_is_a_413() {
+        let (addr, _tx) = start(Some(TOKEN), (1, 1), true).await;
+        // No declared length: the body is cut at the limit as it is read.
+        let head = format!(
+            "POST /api/mission HTTP/1.1\r\nHost: x\r\nConnection: close\r\nAuthorization: Bearer {TOKEN}\r\nTransfer-Encoding: chunked\r\n\r\n"
+        );
+        let chunk = vec![b' '; MAX_BODY + 1];
+        let mut body = format!("{:x}\r\n", chunk.len()).into_bytes();
+        body.extend_from_slice(&chunk);
+        body.extend_from_slice(b"\r\n0\r\n\r\n");
+        let r = exchange(addr, &head, &body).await;
+        assert!(r.starts_with("HTTP/1.1 413"), "{r}");
+        assert!(r.contains("at most 16384 bytes"), "{r}");
+    }
+
+    #[tokio::test]
+    async fn a_write_while_the_mission_shuts_down_is_a_503() {
+        let (queue, requests) = mpsc::channel::<Request>(1);
+        drop(requests);
+        let (addr, _tx) = start_with(Some(TOKEN), (1, 1), Some(queue)).await;
+        let r = exchange(addr, &post(Some(TOKEN), STATUS.len()), STATUS).await;
+        assert!(r.starts_with("HTTP/1.1 503"), "{r}");
+        assert!(r.contains("shutting down"), "{r}");
+    }
+
+    #[tokio::test]
+    async fn a_full_queue_is_a_503_and_a_silent_mission_a_504() {
+        // A mission that takes one command and never answers it.
+        let (queue, mut requests) = mpsc::channel::<Request>(1);
+        let (addr, _tx) = start_with(Some(TOKEN), (1, 1), Some(queue)).await;
+        let r = exchange(addr, &post(Some(TOKEN), STATUS.len()), STATUS).await;
+        assert!(r.starts_with("HTTP/1.1 504"), "{r}");
+        assert!(r.contains("may still be applied"), "{r}");
+        // That command still waits in the queue (the mission never read
+        // it), so the next finds no room.
+        let r = exchange(addr, &post(Some(TOKEN), STATUS.len()), STATUS).await;
+        assert!(r.starts_with("HTTP/1.1 503"), "{r}");
+        assert!(r.contains("other operator commands are waiting"), "{r}");
+        assert!(requests.try_recv().is_ok(), "the first command was queued");
     }
 
     #[tokio::test]

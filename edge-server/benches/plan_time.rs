@@ -68,6 +68,62 @@ fn main() {
             );
         }
     }
+    // Both greedy planners' bounded evaluation against compressing every
+    // candidate (the same formations, tested in planner/tests.rs), at
+    // 50 × 50: one core (the planners are single-threaded), seeds 1..=9,
+    // best of 3 runs each.
+    use a2uav_edge::planner::greedy::{Candidate, greedy, greedy_full};
+    use a2uav_edge::planner::greedy_archive::{greedy_archive, greedy_archive_full};
+    println!();
+    println!(
+        "| 50 UAVs × 50 targets, seed | greedy: every candidate compressed (ms) | greedy: bounded (ms) | greedy-archive: every candidate (ms) | greedy-archive: bounded (ms) |"
+    );
+    println!("|---|---|---|---|---|");
+    type Planner = fn(
+        &Mission,
+        &a2uav_common::planning::qtable::QTable,
+    ) -> Result<Candidate, a2uav_edge::planner::PlanError>;
+    let planners: [Planner; 4] = [greedy_full, greedy, greedy_archive_full, greedy_archive];
+    let mut all: [Vec<f64>; 4] = Default::default();
+    for seed in 1..=9 {
+        let m = Mission::random(seed, 50, 50, &scenarios);
+        let row: Vec<f64> = planners
+            .iter()
+            .map(|p| {
+                (0..3)
+                    .map(|_| {
+                        let t = Instant::now();
+                        std::hint::black_box(p(&m, &q).expect("plan"));
+                        t.elapsed().as_secs_f64() * 1000.0
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        println!(
+            "| {seed} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            row[0], row[1], row[2], row[3]
+        );
+        for (a, v) in all.iter_mut().zip(row) {
+            a.push(v);
+        }
+    }
+    let med: Vec<f64> = all
+        .iter_mut()
+        .map(|v| {
+            v.sort_by(f64::total_cmp);
+            v[4]
+        })
+        .collect();
+    println!(
+        "| median | {:.2} | {:.2} ({:.1}× faster) | {:.2} | {:.2} ({:.1}× faster) |",
+        med[0],
+        med[1],
+        med[0] / med[1],
+        med[2],
+        med[3],
+        med[2] / med[3]
+    );
+
     // Opt on small instances: targets near σ so that a small fleet matters.
     println!();
     println!(

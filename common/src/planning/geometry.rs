@@ -50,16 +50,58 @@ fn angle(a: Point, b: Point, c: Point) -> f64 {
     cos.clamp(-1.0, 1.0).acos()
 }
 
-/// The Fermat point of triangle abc when every angle is below 120°
-/// (otherwise the minimal Steiner tree uses the obtuse vertex itself and
-/// `None` is returned). Found by Weiszfeld iteration, which converges
-/// quickly from the centroid for such triangles.
-pub fn fermat_point(a: Point, b: Point, c: Point) -> Option<Point> {
+/// Whether every interior angle of abc is below 120° (and the triangle is
+/// not degenerate): then its Fermat point lies inside it.
+fn below_120(a: Point, b: Point, c: Point) -> bool {
     let limit = 2.0 * std::f64::consts::PI / 3.0;
-    if [angle(b, a, c), angle(a, b, c), angle(a, c, b)]
+    ![angle(b, a, c), angle(a, b, c), angle(a, c, b)]
         .iter()
         .any(|x| x.is_nan() || *x >= limit)
-    {
+}
+
+/// The Fermat point of triangle abc when every angle is below 120°
+/// (otherwise the minimal Steiner tree uses the obtuse vertex itself and
+/// `None` is returned).
+///
+/// Torricelli's construction, in closed form: the equilateral triangle
+/// erected outwards on bc has its apex a′ on the far side of bc from a,
+/// likewise b′ for ca; the Fermat point is where the lines aa′ and bb′
+/// cross. A few dozen flops, against hundreds of `hypot`s for the
+/// Weiszfeld iteration ([`fermat_point_weiszfeld`], which it replaced: the
+/// planners build the triangles of every triple of targets, and that
+/// iteration was most of Greedy's time at 50 targets). Its rays meet at
+/// 120° and its distance sum is never above the iteration's (tested); the
+/// iteration, which stops once a step is under 1e-9 m, can stop up to a
+/// metre short on triangles with an angle near 120°.
+pub fn fermat_point(a: Point, b: Point, c: Point) -> Option<Point> {
+    if !below_120(a, b, c) {
+        return None;
+    }
+    // The apex of the equilateral triangle on pq away from `from`.
+    let apex = |p: Point, q: Point, from: Point| {
+        let h = 3f64.sqrt() / 2.0;
+        let (mx, my) = ((p.x + q.x) / 2.0, (p.y + q.y) / 2.0);
+        let (dx, dy) = (q.x - p.x, q.y - p.y);
+        let one = Point::new(mx - h * dy, my + h * dx);
+        let other = Point::new(mx + h * dy, my - h * dx);
+        let d2 = |u: Point| (u.x - from.x).powi(2) + (u.y - from.y).powi(2);
+        if d2(one) > d2(other) { one } else { other }
+    };
+    let (a1, b1) = (apex(b, c, a), apex(c, a, b));
+    let (ux, uy) = (a1.x - a.x, a1.y - a.y);
+    let (vx, vy) = (b1.x - b.x, b1.y - b.y);
+    let den = ux * vy - uy * vx;
+    if den == 0.0 {
+        return fermat_point_weiszfeld(a, b, c);
+    }
+    let t = ((b.x - a.x) * vy - (b.y - a.y) * vx) / den;
+    Some(Point::new(a.x + t * ux, a.y + t * uy))
+}
+
+/// The Fermat point by Weiszfeld iteration from the centroid (to 1e-9 m):
+/// the reference [`fermat_point`] is tested against.
+pub fn fermat_point_weiszfeld(a: Point, b: Point, c: Point) -> Option<Point> {
+    if !below_120(a, b, c) {
         return None;
     }
     let mut p = Point::new((a.x + b.x + c.x) / 3.0, (a.y + b.y + c.y) / 3.0);
@@ -106,6 +148,46 @@ mod tests {
         assert!(f.dist(Point::new(1.0, 3f64.sqrt() / 3.0)) < 1e-6, "{f:?}");
         // Every pair of rays from the Fermat point meets at 120°.
         assert!((angle(a, f, b) - 2.0 * std::f64::consts::PI / 3.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_closed_form_agrees_with_the_iteration() {
+        // Deterministic pseudo-random triangles over a 500 m area.
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 * 500.0
+        };
+        let (mut both, mut worst) = (0, 0.0f64);
+        for _ in 0..20_000 {
+            let (a, b, c) = (
+                Point::new(next(), next()),
+                Point::new(next(), next()),
+                Point::new(next(), next()),
+            );
+            match (fermat_point(a, b, c), fermat_point_weiszfeld(a, b, c)) {
+                (Some(f), Some(w)) => {
+                    both += 1;
+                    // Rays from the Fermat point meet at 120°.
+                    let third = 2.0 * std::f64::consts::PI / 3.0;
+                    assert!((angle(a, f, b) - third).abs() < 1e-6, "{a:?} {b:?} {c:?}");
+                    // It is the point nearest all three: never farther
+                    // than the iteration's.
+                    let sum = |p: Point| p.dist(a) + p.dist(b) + p.dist(c);
+                    assert!(sum(f) <= sum(w) + 1e-9, "{a:?} {b:?} {c:?}");
+                    worst = worst.max(f.dist(w));
+                }
+                (None, None) => {}
+                (f, w) => panic!("{a:?} {b:?} {c:?}: {f:?} against {w:?}"),
+            }
+        }
+        assert!(both > 5_000, "only {both} triangles below 120°");
+        // The iteration stops once a step is under 1e-9 m, which on
+        // triangles with an angle near 120° is up to a metre short of the
+        // point (measured: 1.03 m here); the closed form is never worse.
+        assert!(worst < 2.0, "the two differ by {worst} m");
     }
 
     #[test]

@@ -46,6 +46,18 @@
 //!   tasks, then to the lower target index, so the result is deterministic.
 //!
 //! The variant this project started with lives in [`super::greedy_archive`].
+//!
+//! **Speed, with the same result.** Compressing the formation a candidate
+//! would make (Alg. 2 over Ψ ∪ τ_t) is most of a round's work. Its fleet
+//! share term needs no compression, and a candidate's mean loss is never
+//! below the mission's smallest possible L(t) (Q(s, 1) − max_l Q(s, l), at
+//! most 0). So α · that + (1 − α) · share is a lower bound of c_t, and a
+//! candidate whose bound is above the round's best so far (by more than
+//! the tie tolerance) cannot become t_best: it is skipped uncompressed.
+//! The skipped candidates are exactly those that would not have changed
+//! the round's best, so the formation is the one the full evaluation
+//! gives ([`greedy_full`] keeps that version; a property test compares the
+//! two on random missions).
 
 use a2uav_common::planning::geometry::Point;
 use a2uav_common::planning::mission::Mission;
@@ -138,9 +150,67 @@ fn cost_of(
     ))
 }
 
-/// Runs Greedy-A²-TPP as printed; returns Ψ compressed by Alg. 2.
-pub fn greedy(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
+/// How a round evaluates its candidates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Evaluation {
+    /// Compress and score every candidate.
+    Full,
+    /// Skip candidates whose cost bound cannot beat the round's best.
+    Bounded,
+}
+
+/// A bound above the best by more than this skips a candidate: far above
+/// the 1e-12 tie tolerance, so a skipped candidate is never a tie.
+pub(super) const BOUND_MARGIN: f64 = 1e-9;
+
+/// The smallest L(t) any target of `m` can get: Q(s, 1) − max_l Q(s, l)
+/// over its scenarios (0 when accuracy never rises with compression).
+pub(super) fn least_loss(m: &Mission, q: &QTable) -> Result<f64, PlanError> {
+    let mut least = 0.0f64;
+    for t in &m.targets {
+        let p = q
+            .profile(&t.scenario)
+            .map_err(|_| PlanError::ScenarioNotInQ(t.scenario.clone()))?;
+        if let Some(first) = p.levels.first() {
+            let top = p.levels.iter().map(|e| e.accuracy).fold(f64::MIN, f64::max);
+            least = least.min(first.accuracy - top);
+        }
+    }
+    Ok(least)
+}
+
+/// A lower bound of [`cost_of`]'s cost, without compressing: the fleet
+/// share as `cost_of` computes it, with the least possible loss.
+fn cost_bound(tree: &Tree, prev: &Layout, rest: &Layout, m: &Mission, least_loss: f64) -> f64 {
     let fleet = m.uavs.len();
+    if rest.len() + tree.layout.len() > fleet {
+        return f64::INFINITY;
+    }
+    let used = rest.len() + prev.len() + 1;
+    cost_alpha(
+        m.alpha,
+        least_loss,
+        new_vertices(&tree.layout, prev),
+        used,
+        fleet,
+    )
+}
+
+/// Runs Greedy-A²-TPP as printed; returns Ψ compressed by Alg. 2.
+/// Candidates that cannot win a round are skipped (module doc).
+pub fn greedy(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
+    run(m, q, Evaluation::Bounded)
+}
+
+/// [`greedy`] compressing every candidate of every round: the
+/// straightforward evaluation, which gives the same formation, more slowly.
+pub fn greedy_full(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
+    run(m, q, Evaluation::Full)
+}
+
+fn run(m: &Mission, q: &QTable, evaluation: Evaluation) -> Result<Candidate, PlanError> {
+    let fleet = m.uavs.len();
+    let least = least_loss(m, q)?;
     let universe: Vec<Point> = std::iter::once(m.edge)
         .chain((0..m.targets.len()).map(|i| m.target_pos(i)))
         .collect();
@@ -175,6 +245,11 @@ pub fn greedy(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
             let mut targets = par.targets.clone();
             targets.push(t);
             let tree = tree_over(&targets);
+            if let (Evaluation::Bounded, Some((bc, _, _, _))) = (evaluation, &best) {
+                if cost_bound(&tree, &par.layout, &psi, m, least) > *bc + BOUND_MARGIN {
+                    continue;
+                }
+            }
             let (c, cand) = cost_of(&tree, &par.layout, &psi, m, q)?;
             let better = match &best {
                 None => true,

@@ -27,6 +27,12 @@
 //! the archived formation with the most expected accomplished tasks is
 //! returned: covering one more target can cost the others more accuracy
 //! than it brings.
+//!
+//! Like [`super::greedy`], a candidate whose cost bound (its fleet share
+//! with the least possible loss) is above the round's best is skipped
+//! before it is compressed; [`greedy_archive_full`] compresses every
+//! candidate and gives the same formation (property test in
+//! `planner/tests.rs`).
 
 use a2uav_common::planning::mission::Mission;
 use a2uav_common::planning::qtable::QTable;
@@ -34,13 +40,24 @@ use a2uav_common::planning::qtable::QTable;
 use super::PlanError;
 use super::compression::{Levels, compression};
 use super::cost::cost_alpha_by_count;
-use super::greedy::{Candidate, expected};
+use super::greedy::{BOUND_MARGIN, Candidate, Evaluation, expected, least_loss};
 use super::layout::Layout;
 use super::tst::Tst;
 
 /// Runs the variant; returns the best archived formation.
 pub fn greedy_archive(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
+    run(m, q, Evaluation::Bounded)
+}
+
+/// [`greedy_archive`] compressing every candidate: the same formation, more
+/// slowly.
+pub fn greedy_archive_full(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
+    run(m, q, Evaluation::Full)
+}
+
+fn run(m: &Mission, q: &QTable, evaluation: Evaluation) -> Result<Candidate, PlanError> {
     let fleet = m.uavs.len();
+    let least = least_loss(m, q)?;
     // Universe for the TST: σ, then every target.
     let universe: Vec<_> = std::iter::once(m.edge)
         .chain((0..m.targets.len()).map(|i| m.target_pos(i)))
@@ -87,10 +104,16 @@ pub fn greedy_archive(m: &Mission, q: &QTable) -> Result<Candidate, PlanError> {
             if layout.len() > fleet {
                 continue;
             }
+            let added = layout.len().saturating_sub(current.layout.len()).max(1);
+            if let (Evaluation::Bounded, Some((c, _, _))) = (evaluation, &best) {
+                let bound = cost_alpha_by_count(m.alpha, least, added, current.layout.len(), fleet);
+                if bound > *c + BOUND_MARGIN {
+                    continue;
+                }
+            }
             let compressed = compression(&layout, m, q, Levels::Adaptive)?;
             let mean_loss =
                 compressed.iter().map(|c| c.loss).sum::<f64>() / compressed.len().max(1) as f64;
-            let added = layout.len().saturating_sub(current.layout.len()).max(1);
             let cost = cost_alpha_by_count(m.alpha, mean_loss, added, current.layout.len(), fleet);
             if !cost.is_finite() {
                 continue;

@@ -167,6 +167,47 @@ proptest! {
     }
 }
 
+/// [`test_q`] with a Q table whose accuracy rises and falls with the
+/// level, as measured tables on a few images do: L(t) can be negative.
+fn bumpy_q() -> QTable {
+    let mut q = test_q();
+    for p in q.scenarios.values_mut() {
+        for e in &mut p.levels {
+            let l = f64::from(e.level.get());
+            e.accuracy = (e.accuracy + 0.04 * (l / 7.0).sin()).clamp(0.0, 1.0);
+        }
+    }
+    q
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+    /// Skipping candidates by their cost bound changes nothing: the same
+    /// formation, levels and prediction as compressing every candidate.
+    #[test]
+    fn bounded_greedy_plans_what_the_full_evaluation_plans(
+        seed in 0u64..100_000,
+        uavs in 1usize..50,
+        targets in 1usize..25,
+        alpha in prop::sample::select(vec![0.0, 0.25, 0.5, 0.75, 1.0]),
+        bumpy in any::<bool>(),
+    ) {
+        let q = if bumpy { bumpy_q() } else { test_q() };
+        let mut m = Mission::random(seed, uavs, targets, &scen());
+        m.alpha = alpha;
+        let fast = greedy::greedy(&m, &q).unwrap();
+        let full = greedy::greedy_full(&m, &q).unwrap();
+        prop_assert_eq!(&fast.layout, &full.layout);
+        prop_assert_eq!(&fast.compressed, &full.compressed);
+        prop_assert_eq!(fast.expected, full.expected);
+        let fast = greedy_archive::greedy_archive(&m, &q).unwrap();
+        let full = greedy_archive::greedy_archive_full(&m, &q).unwrap();
+        prop_assert_eq!(&fast.layout, &full.layout);
+        prop_assert_eq!(&fast.compressed, &full.compressed);
+        prop_assert_eq!(fast.expected, full.expected);
+    }
+}
+
 /// A small instance: σ and four targets inside 100 × 100 m.
 fn small_mission(seed: u64, uavs: usize) -> Mission {
     let mut m = Mission::random(seed, uavs, 4, &scen());

@@ -251,12 +251,16 @@ fn a_provider_the_library_lacks_is_skipped_and_the_answers_do_not_change() {
             a2uav_edge::model::Provider::Cuda
         ]
     );
-    assert!(
-        p.skipped[0]
-            .1
-            .starts_with("not in the ONNX Runtime library"),
-        "{p:?}"
-    );
+    // The PyPI 1.32 library does not list them; the 1.17 one CI also runs
+    // (built with `ort-api-17`) lists them but cannot load their plugins.
+    for (_, why) in &p.skipped {
+        assert!(
+            why.starts_with("not in the ONNX Runtime library")
+                || (why.starts_with("does not register")
+                    && why.contains("cannot open shared object file")),
+            "{p:?}"
+        );
+    }
     let mut cpu = classifier();
     assert_eq!(cpu.providers().used, vec![a2uav_edge::model::Provider::Cpu]);
     assert!(cpu.providers().skipped.is_empty());
@@ -298,10 +302,10 @@ fn validate_says_which_providers_run_and_which_were_skipped() {
         "{stdout}"
     );
     for p in ["tensorrt", "cuda"] {
+        let absent = format!("execution provider {p} skipped: not in the ONNX Runtime library");
+        let unloadable = format!("execution provider {p} skipped: does not register");
         assert!(
-            stdout.contains(&format!(
-                "execution provider {p} skipped: not in the ONNX Runtime library"
-            )),
+            stdout.contains(&absent) || stdout.contains(&unloadable),
             "{stdout}"
         );
         assert!(

@@ -26,7 +26,7 @@ workers=${WORKERS:-2}
 intra=${INTRA:-1}
 datasets=${A2UAV_DATASETS:-$repo/../shared/datasets}
 out=$repo/out/fleet-load
-rm -rf "$out"; mkdir -p "$out"
+rm -rf "$out"; mkdir -p "$out"   # one run at a time per checkout
 # shellcheck disable=SC1091
 source "${A2UAV_HOME:-$HOME/.cache/a2uav}/env"
 cargo build --release --locked --bins -p a2uav-edge -p a2uav-agent
@@ -66,21 +66,27 @@ for i in $(seq 1 "$watchers"); do
     >"$out/uav$i.out" 2>"$out/uav$i.log" & pids+=($!)
   agents+=($!)
 done
+for i in $(seq 1 "$watchers"); do wait_for "$out/uav$i.out" '"listening"' 30; done
 echo "[fleet-load] $watchers watchers × $fps fps, $tasks tasks each; edge: $workers workers × $intra ORT threads"
-deepest=0
-for _ in $(seq 1 $(( (tasks / ${fps%.*} + 60) * 5 ))); do
-  depth=$( (curl -s "http://$http/metrics" || true) | awk '$1 == "a2uav_edge_queue_depth" { print $2 }')
-  [ -n "$depth" ] && [ "$depth" -gt "$deepest" ] && deepest=$depth
+deepest=0 capacity=? done_n=0
+polls=$(awk -v t="$tasks" -v f="$fps" 'BEGIN { print int((t / f + 60) * 5) }')
+for _ in $(seq 1 "$polls"); do
+  page=$(curl -s "http://$http/metrics" || true)
+  depth=$(awk '$1 == "a2uav_edge_queue_depth" { print $2 }' <<<"$page")
+  cap=$(awk '$1 == "a2uav_edge_queue_capacity" { print $2 }' <<<"$page")
+  [ -n "$cap" ] && capacity=$cap
+  if [ -n "$depth" ] && [ "$depth" -gt "$deepest" ]; then deepest=$depth; fi
   done_n=$( (grep -l generation_done "$out"/uav*.out 2>/dev/null || true) | wc -l)
   [ "$done_n" -ge "$watchers" ] && break
   sleep 0.2
 done
+[ "$done_n" -ge "$watchers" ] || echo "[fleet-load] WARNING: only $done_n of $watchers watchers finished in time; the figures below are partial" >&2
 sleep 1
-for p in "${agents[@]}"; do kill -TERM "$p"; done
+for p in "${agents[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
 for p in "${agents[@]}"; do wait "$p" || true; done
 kill -TERM "$edge_pid"; wait "$edge_pid" || true
 pids=()
 sed -n '/A²-UAV edge report/,$p' "$out/edge.log"
 for i in $(seq 1 "$watchers"); do grep '"stats"' "$out/uav$i.out" || true; done
-echo "[fleet-load] deepest edge queue seen: $deepest tasks (sampled every 200 ms; bound 256, --queue)"
+echo "[fleet-load] deepest edge queue seen: $deepest tasks (sampled every 200 ms; bound $capacity)"
 echo "[fleet-load] report: $out/report.json"

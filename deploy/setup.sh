@@ -38,7 +38,7 @@ log() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 mkdir -p "$home"/{wheels,onnxruntime,models}
 
 if [ "${A2UAV_SKIP_APT:-0}" != 1 ] && command -v apt-get >/dev/null; then
-  pkgs=(curl libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel iproute2 nftables)
+  pkgs=(libturbojpeg0-dev pkg-config systemd unzip libfontconfig1-dev libfreetype-dev fonts-dejavu-core cmake libclang-dev g++ parallel iproute2 nftables)
   # The dashboard test's browser; a device that only runs the daemons can skip it.
   [ "${A2UAV_SKIP_BROWSER:-0}" = 1 ] || pkgs+=(chromium)
   missing=()
@@ -105,7 +105,13 @@ if [ "${A2UAV_SKIP_OLD_ORT:-0}" != 1 ] && [ "$(uname -m)" = x86_64 ] && [ ! -f "
   log "fetching onnxruntime 1.17.3 (npm onnxruntime-node) for the oldest-library test"
   mkdir -p "$home/onnxruntime-1.17"
   tgz="$home/wheels/onnxruntime-node-1.17.3.tgz"
-  curl -fsSL --retry 3 -o "$tgz.tmp" https://registry.npmjs.org/onnxruntime-node/-/onnxruntime-node-1.17.3.tgz
+  "$home/venv/bin/python" - "$tgz.tmp" <<'PY'
+import sys, urllib.request
+url = "https://registry.npmjs.org/onnxruntime-node/-/onnxruntime-node-1.17.3.tgz"
+with urllib.request.urlopen(url, timeout=120) as r, open(sys.argv[1], "wb") as f:
+    while chunk := r.read(1 << 20):
+        f.write(chunk)
+PY
   mv "$tgz.tmp" "$tgz"
   tar -xzf "$tgz" -O package/bin/napi-v3/linux/x64/libonnxruntime.so.1.17.3 >"$old_ort.tmp"
   mv "$old_ort.tmp" "$old_ort"
@@ -182,5 +188,5 @@ cat > "$home/env" <<ENV
 export A2UAV_HOME="$home"
 export ORT_DYLIB_PATH="$lib"
 ENV
-if [ -f "$old_ort" ]; then echo "export A2UAV_ORT_OLDEST=\"$old_ort\"" >>"$home/env"; fi
+if [ "${A2UAV_SKIP_OLD_ORT:-0}" != 1 ] && [ -f "$old_ort" ]; then echo "export A2UAV_ORT_OLDEST=\"$old_ort\"" >>"$home/env"; fi
 log "done: source $home/env (ORT_DYLIB_PATH=$lib)"

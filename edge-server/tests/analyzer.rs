@@ -186,6 +186,18 @@ fn model_whose_input_disagrees_with_its_toml_is_refused_before_running() {
 }
 
 /// The shipped model TOML with `execution_providers = LIST` in `dir`.
+/// Whether this run loads the oldest supported library (`.ci/run` sets
+/// `ORT_DYLIB_PATH` to `A2UAV_ORT_OLDEST` for its `ort-api-17` pass).
+fn oldest_library() -> bool {
+    let (Some(lib), Some(oldest)) = (
+        std::env::var_os("ORT_DYLIB_PATH"),
+        std::env::var_os("A2UAV_ORT_OLDEST"),
+    ) else {
+        return false;
+    };
+    lib == oldest
+}
+
 fn with_providers(dir: &std::path::Path, name: &str, list: &str) -> PathBuf {
     let shipped =
         std::fs::read_to_string(repo().join("config/models/efficientnet-lite0.toml")).unwrap();
@@ -254,12 +266,15 @@ fn a_provider_the_library_lacks_is_skipped_and_the_answers_do_not_change() {
     // The PyPI 1.32 library does not list them; the 1.17 one CI also runs
     // (built with `ort-api-17`) lists them but cannot load their plugins.
     for (_, why) in &p.skipped {
-        assert!(
-            why.starts_with("not in the ONNX Runtime library")
-                || (why.starts_with("does not register")
-                    && why.contains("cannot open shared object file")),
-            "{p:?}"
-        );
+        if oldest_library() {
+            assert!(
+                why.starts_with("does not register")
+                    && why.contains("cannot open shared object file"),
+                "{p:?}"
+            );
+        } else {
+            assert!(why.starts_with("not in the ONNX Runtime library"), "{p:?}");
+        }
     }
     let mut cpu = classifier();
     assert_eq!(cpu.providers().used, vec![a2uav_edge::model::Provider::Cpu]);
@@ -302,10 +317,13 @@ fn validate_says_which_providers_run_and_which_were_skipped() {
         "{stdout}"
     );
     for p in ["tensorrt", "cuda"] {
-        let absent = format!("execution provider {p} skipped: not in the ONNX Runtime library");
-        let unloadable = format!("execution provider {p} skipped: does not register");
+        let why = if oldest_library() {
+            "does not register"
+        } else {
+            "not in the ONNX Runtime library"
+        };
         assert!(
-            stdout.contains(&absent) || stdout.contains(&unloadable),
+            stdout.contains(&format!("execution provider {p} skipped: {why}")),
             "{stdout}"
         );
         assert!(

@@ -260,9 +260,20 @@ pub async fn run(
             };
             tokio::pin!(send);
             let wrote = loop {
+                let taking = open && policy.has_room();
+                let recheck = Instant::now() + Duration::from_millis(50);
                 tokio::select! {
                     r = &mut send => break Some(r),
-                    t = rx.recv(), if open && policy.has_room() => match t {
+                    // The queue is full behind a write that does not move
+                    // (a stalled hop): tasks past their deadline leave it,
+                    // as during a backoff, so the camera is not held up.
+                    () = sleep_until(recheck), if !taking => {
+                        while let Some(t) = policy.pop_expired(now_us()) {
+                            stats.drop_task(DropReason::Expired, Some(t.origin));
+                        }
+                        publish(&stats, &mut policy);
+                    }
+                    t = rx.recv(), if taking => match t {
                         Some(t) => {
                             policy.push(t, now_us());
                             // A write stuck behind a cut link must not

@@ -71,8 +71,8 @@ fn below_120(a: Point, b: Point, c: Point) -> bool {
 /// planners build the triangles of every triple of targets, and that
 /// iteration was most of Greedy's time at 50 targets). Its rays meet at
 /// 120° and its distance sum is never above the iteration's (tested); the
-/// iteration, which stops once a step is under 1e-9 m, can stop up to a
-/// metre short on triangles with an angle near 120°.
+/// iteration (at most 200 steps, or until a step is under 1e-9 m)
+/// converges slowly near 120° and can end up to a metre short there.
 pub fn fermat_point(a: Point, b: Point, c: Point) -> Option<Point> {
     if !below_120(a, b, c) {
         return None;
@@ -184,9 +184,10 @@ mod tests {
             }
         }
         assert!(both > 5_000, "only {both} triangles below 120°");
-        // The iteration stops once a step is under 1e-9 m, which on
-        // triangles with an angle near 120° is up to a metre short of the
-        // point (measured: 1.03 m here); the closed form is never worse.
+        // The iteration converges slowly on triangles with an angle near
+        // 120° and ends (after 200 steps or a step under 1e-9 m) up to a
+        // metre short of the point (measured: 1.03 m here); the closed
+        // form is never worse.
         assert!(worst < 2.0, "the two differ by {worst} m");
     }
 

@@ -159,6 +159,19 @@ pub(super) enum Evaluation {
     Bounded,
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Candidates compressed and scored on this thread (tests count skips).
+    pub(super) static SCORED: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Counts one candidate compressed and scored (a no-op outside tests).
+#[inline]
+pub(super) fn scored() {
+    #[cfg(test)]
+    SCORED.with(|c| c.set(c.get() + 1));
+}
+
 /// A bound above the best by more than this skips a candidate: far above
 /// the 1e-12 tie tolerance, so a skipped candidate is never a tie.
 pub(super) const BOUND_MARGIN: f64 = 1e-9;
@@ -250,6 +263,7 @@ fn run(m: &Mission, q: &QTable, evaluation: Evaluation) -> Result<Candidate, Pla
                     continue;
                 }
             }
+            scored();
             let (c, cand) = cost_of(&tree, &par.layout, &psi, m, q)?;
             let better = match &best {
                 None => true,

@@ -111,6 +111,7 @@ fn run(m: &Mission, q: &QTable, evaluation: Evaluation) -> Result<Candidate, Pla
                     continue;
                 }
             }
+            super::greedy::scored();
             let compressed = compression(&layout, m, q, Levels::Adaptive)?;
             let mean_loss =
                 compressed.iter().map(|c| c.loss).sum::<f64>() / compressed.len().max(1) as f64;

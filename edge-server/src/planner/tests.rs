@@ -208,6 +208,31 @@ proptest! {
     }
 }
 
+#[test]
+fn the_bound_skips_candidates_and_changes_nothing() {
+    // A mission large enough for many rounds, α = 0.5: the bound must
+    // skip some candidates (or the property test above proves nothing).
+    let q = bumpy_q();
+    let mut m = Mission::random(3, 50, 30, &scen());
+    m.alpha = 0.5;
+    let count = |f: &dyn Fn() -> greedy::Candidate| {
+        greedy::SCORED.with(|c| c.set(0));
+        let out = f();
+        (out, greedy::SCORED.with(std::cell::Cell::get))
+    };
+    let (full, n_full) = count(&|| greedy::greedy_full(&m, &q).unwrap());
+    let (fast, n_fast) = count(&|| greedy::greedy(&m, &q).unwrap());
+    assert_eq!(full.layout, fast.layout);
+    assert!(n_fast < n_full, "greedy: {n_fast} of {n_full} scored");
+    let (full, n_full) = count(&|| greedy_archive::greedy_archive_full(&m, &q).unwrap());
+    let (fast, n_fast) = count(&|| greedy_archive::greedy_archive(&m, &q).unwrap());
+    assert_eq!(full.layout, fast.layout);
+    assert!(
+        n_fast < n_full,
+        "greedy-archive: {n_fast} of {n_full} scored"
+    );
+}
+
 /// A small instance: σ and four targets inside 100 × 100 m.
 fn small_mission(seed: u64, uavs: usize) -> Mission {
     let mut m = Mission::random(seed, uavs, 4, &scen());

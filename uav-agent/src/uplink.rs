@@ -283,6 +283,12 @@ pub async fn run(
                         }
                         None => open = false,
                     },
+                    // Shutdown begins while a write is stuck: the flush
+                    // time starts now, not when the write ends.
+                    _ = stop.changed(), if !stopping => {
+                        stopping = true;
+                        hard_stop = Instant::now() + cfg.flush;
+                    }
                     () = sleep_until(hard_stop) => break None,
                 }
             };

@@ -6,40 +6,26 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use std::sync::Arc;
 use std::time::Duration;
 
 use a2uav_agent::stats::{DropReason, StatsHandle};
 use a2uav_agent::uplink::{QueuedTask, UplinkConfig, Upstream};
 use a2uav_agent::uplink_quic;
-use a2uav_common::CompressionLevel;
-use a2uav_common::clock::now_us;
 use a2uav_common::planning::vocabulary::NextHop;
 use a2uav_common::wire::admission::Routes;
 use a2uav_common::wire::pki::{FleetTls, Identity, certs};
 use a2uav_common::wire::quic::{OnRefused, receive};
-use a2uav_common::wire::uav_to_edge::{Limits, Task, TaskHeader, encode};
+use a2uav_common::wire::uav_to_edge::Limits;
 use tokio::sync::{mpsc, watch};
 
 fn task(seq: u64) -> QueuedTask {
-    let created_us = now_us();
-    QueuedTask {
-        frame: encode(&Task {
-            header: TaskHeader {
-                task_id: seq,
-                origin_uav: 2,
-                target_id: 1,
-                level: CompressionLevel::new(10).unwrap(),
-                created_us,
-                scenario: "all".into(),
-                ground_truth: None,
-            },
-            payload: vec![7; 20_000],
-        }),
-        created_us,
-        origin: 2,
-    }
+    common::task(seq, BYTES)
 }
+
+const BYTES: usize = 20_000;
 
 /// The next hop the uplink talks to.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -6,38 +6,23 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use std::time::Duration;
 
 use a2uav_agent::stats::{DropReason, StatsHandle};
 use a2uav_agent::uplink::{self, QueuedTask, UplinkConfig, Upstream};
-use a2uav_common::CompressionLevel;
-use a2uav_common::clock::now_us;
 use a2uav_common::planning::vocabulary::NextHop;
-use a2uav_common::wire::uav_to_edge::{Task, TaskHeader, encode};
 use tokio::sync::{mpsc, watch};
 
 const TASKS: u64 = 200;
 
 fn task(seq: u64) -> QueuedTask {
-    let created_us = now_us();
-    QueuedTask {
-        frame: encode(&Task {
-            header: TaskHeader {
-                task_id: seq,
-                origin_uav: 2,
-                target_id: 1,
-                level: CompressionLevel::new(10).unwrap(),
-                created_us,
-                scenario: "all".into(),
-                ground_truth: None,
-            },
-            // 1 MB: a few of them fill any loopback socket buffer.
-            payload: vec![7; 1 << 20],
-        }),
-        created_us,
-        origin: 2,
-    }
+    common::task(seq, BYTES)
 }
+
+/// 1 MB: a few of them fill any loopback socket buffer.
+const BYTES: usize = 1 << 20;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_hop_that_stops_reading_does_not_hold_up_the_camera() {

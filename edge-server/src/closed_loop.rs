@@ -2,7 +2,7 @@
 //! the fleet's link reports and its level changes sent as `A2_LEVEL`.
 //!
 //! The loop: every hop's agent reports what its uplink measured
-//! (`A2_LINK`, 1 Hz, [`a2uav_common::mav::level_param`]); the fleet
+//! (`A2_LINK`, 4 Hz, [`a2uav_common::mav::level_param`]); the fleet
 //! controller hands each report over; [`ClosedLoop::report`] and, once a
 //! second, [`ClosedLoop::tick`] return the levels to change, which the
 //! orchestrator sends through the control plane (`PARAM_SET A2_LEVEL`,

@@ -70,7 +70,7 @@ pub enum ControlEvent {
     Repair { lost: Vec<u8> },
     /// A UAV back and steady: it can be planned again.
     Rejoined { uav: u8 },
-    /// What a UAV's uplink measured (its `A2_LINK` report, 1 Hz).
+    /// What a UAV's uplink measured (its `A2_LINK` report, 4 Hz).
     LinkReport {
         uav: u8,
         values: a2uav_common::mav::level_param::LinkValues,

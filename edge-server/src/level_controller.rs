@@ -29,14 +29,27 @@
 //!   plan's capacity grows by `probe_gain` (up to the capacity, where it
 //!   is dropped and the plan's capacity counts again) until some level
 //!   rises. Probing raises levels one interval at a time until a link
-//!   congests again or the plan's levels are back. A²-TPP's levels are
-//!   the ceiling: the controller never sends a watcher above the quality
-//!   the plan gave it.
+//!   congests again or the plan's levels are back. A probe that holds
+//!   makes the next one bolder: the gain compounds (1.5, 2.25, 3.4, …,
+//!   at most `max_probe_gain`) until a link congests, which sets it back
+//!   to `probe_gain`. So a link that comes back after a deep cut is
+//!   climbed in a few intervals instead of one 1.5× step each (from 0.8 ×
+//!   0.6 MB/s back to a 2.5 MB/s plan: three probes, not five), while the
+//!   first probe after a congestion is as cautious as ever. A²-TPP's
+//!   levels are the ceiling: the controller never sends a watcher above
+//!   the quality the plan gave it.
 //! - *backoff*: a probe followed by congestion within `min_interval_us`
 //!   found the ceiling; the quiet period doubles (`quiet_us` up to
 //!   `max_quiet_us`), so a link that stays low, or swings faster than the
-//!   loop can follow, costs fewer and fewer failed probes. A probe that
-//!   holds resets it.
+//!   loop can follow, costs fewer failed probes. A probe that holds
+//!   resets it. The cap is short (10 s, twice the base period) because a
+//!   restored link is found only by probing: with a 60 s cap, measured on
+//!   the testbed's trunk cut, the failed probes of a 60 s cut had grown
+//!   the quiet period to 20–40 s, and for the 20 s after the restore the
+//!   closed loop accomplished 0.80× the open loop's tasks
+//!   (docs/closed-loop.md). A failed probe costs about one report period
+//!   of queueing; a missed restore costs the quiet period at the cut's
+//!   levels.
 //!
 //! Sans-IO: the caller hands in reports and the time (µs, any monotonic
 //! origin) and sends the [`LevelChange`]s it gets back; the tests drive it
@@ -69,8 +82,12 @@ pub struct ControllerConfig {
     pub quiet_us: u64,
     /// At most one upward change per this (µs).
     pub min_interval_us: u64,
-    /// A probe multiplies the budgets below capacity by this.
+    /// A probe multiplies the budgets below capacity by this (the first
+    /// probe after a congestion).
     pub probe_gain: f64,
+    /// A probe that holds multiplies the next probe's gain by
+    /// `probe_gain`, up to this.
+    pub max_probe_gain: f64,
     /// A probe that congests a link within `min_interval_us` doubles the
     /// quiet period, up to this (µs); one that does not resets it.
     pub max_quiet_us: u64,
@@ -87,7 +104,8 @@ impl ControllerConfig {
             quiet_us: 5_000_000,
             min_interval_us: 3_000_000,
             probe_gain: 1.5,
-            max_quiet_us: 60_000_000,
+            max_probe_gain: 8.0,
+            max_quiet_us: 10_000_000,
         }
     }
 
@@ -107,6 +125,12 @@ impl ControllerConfig {
         }
         if self.probe_gain.is_nan() || self.probe_gain <= 1.0 {
             return Err(format!("probe_gain: expected > 1, got {}", self.probe_gain));
+        }
+        if self.max_probe_gain.is_nan() || self.max_probe_gain < self.probe_gain {
+            return Err(format!(
+                "max_probe_gain: expected at least probe_gain ({}), got {}",
+                self.probe_gain, self.max_probe_gain
+            ));
         }
         if self.max_quiet_us < self.quiet_us {
             return Err(format!(
@@ -174,6 +198,8 @@ pub struct LevelController {
     quiet_now_us: u64,
     /// The last probe, until it is judged.
     probe_at_us: Option<u64>,
+    /// The next probe's gain (compounds while probes hold).
+    gain_now: f64,
 }
 
 impl LevelController {
@@ -211,8 +237,10 @@ impl LevelController {
             changes: 0,
             quiet_now_us: 0,
             probe_at_us: None,
+            gain_now: 0.0,
         };
         c.quiet_now_us = c.cfg.quiet_us;
+        c.gain_now = c.cfg.probe_gain;
         c.levels = c.split_now();
         c.planned = c.levels.clone();
         c
@@ -322,6 +350,7 @@ impl LevelController {
             return Vec::new();
         }
         self.last_congestion_us = Some(now_us);
+        self.gain_now = self.cfg.probe_gain;
         if let Some(t) = self.probe_at_us.take() {
             if now_us.saturating_sub(t) < self.cfg.min_interval_us {
                 // The probe found the ceiling: wait longer before the next.
@@ -345,9 +374,11 @@ impl LevelController {
     pub fn tick(&mut self, now_us: u64) -> Vec<LevelChange> {
         if let Some(t) = self.probe_at_us {
             if now_us.saturating_sub(t) >= self.cfg.min_interval_us {
-                // The probe held: the next may follow at the base period.
+                // The probe held: the next may follow at the base period,
+                // and bolder.
                 self.probe_at_us = None;
                 self.quiet_now_us = self.cfg.quiet_us;
+                self.gain_now = (self.gain_now * self.cfg.probe_gain).min(self.cfg.max_probe_gain);
             }
         }
         let quiet = self
@@ -365,7 +396,7 @@ impl LevelController {
             let mut raised = false;
             for l in self.links.values_mut() {
                 if let Some(b) = l.budget {
-                    let next = b * self.cfg.probe_gain;
+                    let next = b * self.gain_now;
                     // A budget that does not grow (0) goes back to the
                     // capacity, so the loop ends.
                     l.budget = (next < l.capacity && next > b).then_some(next);

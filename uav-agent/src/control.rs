@@ -7,7 +7,7 @@
 //! assignment reaches the data plane through the `applied` watch channel
 //! and is one JSON line on stdout (`{"event":"assignment", ...}`). Before
 //! every timer step the uplink's measurement is handed to the controller,
-//! which reports it to the edge at 1 Hz (`A2_LINK`, closed-loop
+//! which reports it to the edge at 4 Hz (`A2_LINK`, closed-loop
 //! compression).
 
 use std::io;

@@ -25,9 +25,10 @@
 //!   clock's request (the reply carries our wall clock, [`Now::wall_ns`]).
 //! - **Closed-loop compression** ([`a2uav_common::mav::level_param`]): the
 //!   uplink's measurement ([`UavController::set_link`]) as an `A2_LINK`
-//!   report at 1 Hz, and the `A2_LEVEL` parameter: a `PARAM_SET` from the
-//!   edge changes a watcher's level at once (no flight, it stays on
-//!   station), answered with `PARAM_VALUE`; reads and lists are answered.
+//!   report at 4 Hz (with the position), and the `A2_LEVEL` parameter: a
+//!   `PARAM_SET` from the edge changes a watcher's level at once (no
+//!   flight, it stays on station), answered with `PARAM_VALUE`; reads and
+//!   lists are answered.
 //!
 //! [`crate::control`] is the thin loop around it (sockets, timers); the
 //! tests drive it in virtual time, against the edge's controller too
@@ -134,7 +135,7 @@ pub struct UavController {
     boot: Option<Instant>,
     timers: Option<Timers>,
     telemetry_ticks: u64,
-    /// The uplink's latest measurement, reported at 1 Hz.
+    /// The uplink's latest measurement, reported at 4 Hz.
     link: Option<LinkValues>,
     actions: VecDeque<Action>,
 }
@@ -175,7 +176,7 @@ impl UavController {
         self.applied.as_ref()
     }
 
-    /// The uplink's latest measurement; the next 1 Hz telemetry tick
+    /// The uplink's latest measurement; the next 4 Hz telemetry tick
     /// reports it to the edge.
     pub fn set_link(&mut self, v: LinkValues) {
         self.link = Some(v);
@@ -337,14 +338,17 @@ impl UavController {
                     to: None,
                     msg: battery,
                 });
-                if let Some(v) = self.link {
-                    let boot = self.boot.unwrap_or(t);
-                    let us = t.saturating_duration_since(boot).as_micros() as u64;
-                    self.actions.push_back(Action::ToEdge {
-                        to: None,
-                        msg: level_param::link_report(v, us),
-                    });
-                }
+            }
+            // Every telemetry tick (4 Hz): the edge's level controller
+            // degrades on the first report that shows a queue, so the
+            // report period is most of its reaction time.
+            if let Some(v) = self.link {
+                let boot = self.boot.unwrap_or(t);
+                let us = t.saturating_duration_since(boot).as_micros() as u64;
+                self.actions.push_back(Action::ToEdge {
+                    to: None,
+                    msg: level_param::link_report(v, us),
+                });
             }
             self.telemetry_ticks += 1;
         }

@@ -2,7 +2,7 @@
 //! goes to the edge, and the edge's level controller
 //! (`edge-server/src/level_controller.rs`) sets watchers' levels.
 //!
-//! - **Link report**, agent → edge, 1 Hz: `DEBUG_VECT` named `A2_LINK`,
+//! - **Link report**, agent → edge, 4 Hz: `DEBUG_VECT` named `A2_LINK`,
 //!   `x` = goodput (bytes per busy second, NaN before anything was sent),
 //!   `y` = mean queueing delay (s, NaN when no task began sending in the
 //!   window), `z` = tasks waiting. One `DEBUG_VECT` rather than three

@@ -147,19 +147,39 @@ fn a_cut_degrades_at_once_and_the_restore_brings_the_plans_level_back() {
     assert!(at(15.0).2[&1] < limit, "delay {} s at 15 s", at(15.0).2[&1]);
     let over = trace[150..700].iter().filter(|s| s.2[&1] > limit).count();
     assert!(over < 55, "{over} of 550 steps over Δ/4 in the cut");
-    // Failed probes back off: each wait is longer than the one before.
+    // Failed probes back off: the waits between them never shrink and
+    // grow from the base quiet period to its cap.
     let ups: Vec<f64> = trace[150..700]
         .windows(2)
         .filter(|w| w[1].1[&1] < w[0].1[&1])
         .map(|w| w[1].0)
         .collect();
-    assert!(ups.len() <= 4, "probes in the cut at {ups:?}");
-    for g in ups.windows(3) {
-        assert!(g[2] - g[1] > g[1] - g[0], "probes at {ups:?}");
+    assert!((2..=6).contains(&ups.len()), "probes in the cut at {ups:?}");
+    let gaps: Vec<f64> = ups.windows(2).map(|g| g[1] - g[0]).collect();
+    for g in gaps.windows(2) {
+        assert!(g[1] >= g[0] - 0.15, "probes at {ups:?}");
     }
+    assert!(
+        gaps.last().is_some_and(|&g| g > 10.0 && g < 12.0),
+        "probes at {ups:?}"
+    );
     // After the restore the probes climb back to the plan's level, never
-    // beyond it, within 45 s.
-    assert_eq!(at(115.0).1[&1], planned);
+    // beyond it: the first within the capped quiet period, the rest
+    // compounding, so the plan's level is back within 20 s.
+    let back = trace[700..]
+        .iter()
+        .find(|s| s.1[&1] == planned)
+        .map(|s| s.0);
+    assert!(
+        back.is_some_and(|t| t < 90.0),
+        "plan's level back at {back:?}"
+    );
+    assert!(
+        trace[700..]
+            .iter()
+            .filter(|s| s.0 >= 90.0)
+            .all(|s| s.1[&1] == planned)
+    );
     assert!(trace.iter().all(|s| s.1[&1] >= planned));
 }
 
@@ -188,11 +208,23 @@ fn an_oscillating_link_changes_upward_at_most_once_per_interval() {
             "upward changes at {ups:?}"
         );
     }
-    // It settles low and probes ever more rarely instead of chasing every
-    // swing: with the quiet period doubling (5, 10, 20, 40 s) at most five
-    // probes fit in two minutes, against 30 swings.
-    assert!(!ups.is_empty() && ups.len() <= 5, "probed at {ups:?}");
-    assert!(c.changes() <= 11, "{} changes", c.changes());
+    // It settles low and probes only after the quiet period instead of
+    // chasing every swing: the period doubles from 5 s to its 10 s cap,
+    // so after the first two probes they come at least 10 s apart: at
+    // most ten in two minutes, against 30 swings, each probe one level
+    // change up and one back down.
+    assert!(!ups.is_empty() && ups.len() <= 10, "probed at {ups:?}");
+    for g in ups.windows(2).skip(1) {
+        assert!(
+            (g[1] - g[0]) * 1e6 >= cfg.max_quiet_us as f64,
+            "probed at {ups:?}"
+        );
+    }
+    assert!(
+        c.changes() <= 2 * ups.len() as u64 + 1,
+        "{} changes",
+        c.changes()
+    );
 }
 
 #[test]
@@ -222,10 +254,12 @@ fn two_watchers_behind_one_trunk_converge_to_the_same_fair_split() {
     assert!(trace[60..].iter().all(|s| s.1[&1] == s.1[&2]));
     let total = load(&profile("maritime"), last[&1]) + load(&profile("tools"), last[&2]);
     assert!(total <= 0.8 * 0.6e6 + 1.0, "{total} B/s on the trunk");
-    // Converged: in the last minute at most one probe (up and back down,
-    // for both watchers).
+    // Converged: in the last minute only probes (up and back down, for
+    // both watchers at once), at most one per capped quiet period.
+    let cfg = ControllerConfig::for_deadline(DELTA);
     let moves = trace[600..].windows(2).filter(|w| w[1].1 != w[0].1).count();
-    assert!(moves <= 2, "{moves} moves in the last minute");
+    let most = 2 * (60_000_000 / cfg.max_quiet_us) as usize;
+    assert!(moves <= most, "{moves} moves in the last minute");
     // The watchers' own links never congested, so only the trunk has a
     // budget.
     assert_eq!((c.budget(1), c.budget(2)), (None, None));
@@ -253,6 +287,69 @@ fn repeated_reports_of_one_congestion_do_not_spiral() {
         queued: 0,
     };
     assert!(c.report(1, calm, 30_000_000).is_empty());
+}
+
+/// A profile of all 100 levels whose load falls by 2 % per level: every
+/// probe's first step up changes the level, so each probe's budget is
+/// exactly one gain above the last.
+fn fine_profile() -> Vec<QEntry> {
+    (1..=100u32)
+        .map(|l| QEntry {
+            level: CompressionLevel::new(l).unwrap(),
+            accuracy: 0.9,
+            ci95: [0.8, 0.95],
+            mean_bytes: 100_000.0 * 0.98f64.powi(l as i32 - 1),
+            images: 25,
+            per_class: BTreeMap::new(),
+        })
+        .collect()
+}
+
+#[test]
+fn probes_that_hold_compound_and_a_congestion_makes_them_cautious_again() {
+    let w = Watcher {
+        uav: 1,
+        path: vec![1],
+        profile: fine_profile(),
+    };
+    let cfg = ControllerConfig::for_deadline(DELTA);
+    let mut c = LevelController::new(cfg.clone(), FPS, vec![w], &BTreeMap::from([(1, 2.5e6)]));
+    let jam = |g: f64| LinkReport {
+        goodput_bytes_per_s: Some(g),
+        queueing_delay_us: Some(400_000),
+        queued: 20,
+    };
+    assert_eq!(c.report(1, jam(0.6e6), 0).len(), 1);
+    let b0 = c.budget(1).unwrap();
+    // Tick every 100 ms, no congestion: each probe's budget against the
+    // one before.
+    let mut budgets = vec![b0];
+    let mut t = 0;
+    while budgets.len() < 4 && t < 60_000_000 {
+        t += 100_000;
+        if !c.tick(t).is_empty() {
+            budgets.push(c.budget(1).unwrap_or(2.5e6));
+        }
+    }
+    let ratios: Vec<f64> = budgets.windows(2).map(|b| b[1] / b[0]).collect();
+    assert_eq!(budgets.len(), 4, "budgets {budgets:?} by {t} µs");
+    for (r, want) in ratios.iter().zip([1.5, 2.25]) {
+        assert!((r - want).abs() < 1e-9, "ratios {ratios:?}");
+    }
+    // From 0.8 × 0.6 MB/s: 0.72, then 1.62 MB/s; the third (× 3.375)
+    // passes the capacity, so the budget is dropped and the plan's level
+    // is back (one 1.5× step each would take five probes).
+    assert_eq!(c.budget(1), None, "ratios {ratios:?}");
+    // A congestion sets the gain back: the next probe is 1.5× again.
+    t += 1_000_000;
+    assert_eq!(c.report(1, jam(0.6e6), t).len(), 1);
+    let b = c.budget(1).unwrap();
+    let until = t + 60_000_000;
+    while c.tick(t).is_empty() && t < until {
+        t += 100_000;
+    }
+    assert!((c.budget(1).unwrap() / b - 1.5).abs() < 1e-9);
+    assert_eq!(c.changes(), 6);
 }
 
 #[test]
@@ -341,6 +438,20 @@ fn thresholds_that_cannot_work_are_refused_by_name() {
                 ..ok.clone()
             },
             "max_quiet_us",
+        ),
+        (
+            ControllerConfig {
+                max_probe_gain: 1.2,
+                ..ok.clone()
+            },
+            "max_probe_gain",
+        ),
+        (
+            ControllerConfig {
+                max_probe_gain: f64::NAN,
+                ..ok.clone()
+            },
+            "max_probe_gain",
         ),
     ] {
         let e = cfg.validate().unwrap_err();

@@ -437,7 +437,7 @@ fn a_bad_a2_level_or_one_for_a_relay_is_refused_with_the_value_in_force() {
 }
 
 #[test]
-fn the_uplink_measurement_is_reported_at_one_hertz_once_set() {
+fn the_uplink_measurement_is_reported_at_four_hertz_once_set() {
     let mut s = Sim::new(false);
     let is_report = |m: &MavMessage| level_param::parse_link_report(m).is_some();
     assert_eq!(count(&s.run_to(Duration::from_secs(3)), is_report), 0);
@@ -448,8 +448,8 @@ fn the_uplink_measurement_is_reported_at_one_hertz_once_set() {
     };
     s.core.set_link(v);
     let got = s.run_to(Duration::from_millis(7_100));
-    // Battery ticks at 4, 5, 6 and 7 s.
-    assert_eq!(count(&got, is_report), 4);
+    // Telemetry ticks every 250 ms from 3.25 s to 7 s.
+    assert_eq!(count(&got, is_report), 16);
     let first = got
         .iter()
         .find_map(|a| match a {

@@ -66,14 +66,31 @@ impl ClosedLoop {
     }
 
     /// Rebuilds the controller when the formation in force is not the one
-    /// it was made for; true when it did.
-    pub fn follow(&mut self, f: &Formation, m: &Mission, q: &QTable) -> Result<bool, String> {
+    /// it was made for: `None` when it is, else the levels to send. The
+    /// new controller starts at the new plan's levels, but a push sends
+    /// missions only to the UAVs whose plan changed: a watcher the new
+    /// plan left alone still flies with the level the old loop gave it,
+    /// so every watcher of both controllers whose level differs gets the
+    /// new plan's level again.
+    pub fn follow(
+        &mut self,
+        f: &Formation,
+        m: &Mission,
+        q: &QTable,
+    ) -> Result<Option<Vec<LevelChange>>, String> {
         if *f == self.formation {
-            return Ok(false);
+            return Ok(None);
         }
-        self.ctl = LevelController::from_plan(self.cfg.clone(), f, m, q)?;
+        let next = LevelController::from_plan(self.cfg.clone(), f, m, q)?;
+        let resend = next
+            .levels()
+            .iter()
+            .filter(|&(uav, l)| self.ctl.level(*uav).is_some_and(|old| old != *l))
+            .map(|(&uav, &level)| LevelChange { uav, level })
+            .collect();
+        self.ctl = next;
         self.formation = f.clone();
-        Ok(true)
+        Ok(Some(resend))
     }
 
     /// UAV `uav`'s uplink report.
@@ -152,8 +169,11 @@ mod tests {
         assert!(mine.level > planned, "{planned} → {}", mine.level);
         assert_eq!(l.budget(w), Some(16_000.0));
         assert!(l.changes() >= 1);
-        // The same formation: kept. Another one: rebuilt at the plan's levels.
-        assert!(!l.follow(&f, &m, &q).unwrap());
+        // The same formation: kept. Another one: rebuilt at the plan's
+        // levels, and the watcher the loop had degraded, which the new
+        // plan leaves alone (so no mission reaches it), is sent its plan
+        // level again.
+        assert_eq!(l.follow(&f, &m, &q).unwrap(), None);
         let mut g = f.clone();
         g.uavs.retain(|u| u.role != Role::Idle);
         g.uavs.push(a2uav_common::planning::formation::UavPlan {
@@ -165,7 +185,15 @@ mod tests {
             next_hop: None,
             level: None,
         });
-        assert!(l.follow(&g, &m, &q).unwrap());
+        let resend = l.follow(&g, &m, &q).unwrap().expect("rebuilt");
+        assert_eq!(
+            resend,
+            vec![LevelChange {
+                uav: u32::from(w),
+                level: planned
+            }]
+        );
+        assert_eq!(l.level(w), Some(planned));
         assert_eq!(l.budget(w), None);
         assert_eq!(l.changes(), 0);
     }

@@ -28,7 +28,9 @@
 //!   no level has changed for `min_interval_us`, every budget below the
 //!   plan's capacity grows by `probe_gain` (up to the capacity, where it
 //!   is dropped and the plan's capacity counts again) until some level
-//!   rises. Probing raises levels one interval at a time until a link
+//!   rises (the first step of a probe by the current gain, any further
+//!   steps the same probe needs by `probe_gain`). Probing raises levels
+//!   one interval at a time until a link
 //!   congests again or the plan's levels are back. A probe that holds
 //!   makes the next one bolder: the gain compounds (1.5, 2.25, 3.4, …,
 //!   at most `max_probe_gain`) until a link congests, which sets it back
@@ -38,11 +40,13 @@
 //!   first probe after a congestion is as cautious as ever. A²-TPP's
 //!   levels are the ceiling: the controller never sends a watcher above
 //!   the quality the plan gave it.
-//! - *backoff*: a probe followed by congestion within `min_interval_us`
-//!   found the ceiling; the quiet period doubles (`quiet_us` up to
+//! - *stall*: a congested report with no rate (nothing carried in the
+//!   whole window) halves the link's budget, report after report.
+//! - *backoff*: a probe followed by congestion within the base quiet
+//!   period found the ceiling; the quiet period doubles (`quiet_us` up to
 //!   `max_quiet_us`), so a link that stays low, or swings faster than the
 //!   loop can follow, costs fewer failed probes. A probe that holds
-//!   resets it. The cap is short (10 s, twice the base period) because a
+//!   (no congestion for `min_interval_us`) resets it. The cap is short (10 s, twice the base period) because a
 //!   restored link is found only by probing: with a 60 s cap, measured on
 //!   the testbed's trunk cut, the failed probes of a 60 s cut had grown
 //!   the quiet period to 20–40 s, and for the 20 s after the restore the
@@ -88,8 +92,9 @@ pub struct ControllerConfig {
     /// A probe that holds multiplies the next probe's gain by
     /// `probe_gain`, up to this.
     pub max_probe_gain: f64,
-    /// A probe that congests a link within `min_interval_us` doubles the
-    /// quiet period, up to this (µs); one that does not resets it.
+    /// A probe that congests a link within `quiet_us` doubles the quiet
+    /// period, up to this (µs); one that holds for `min_interval_us`
+    /// resets it.
     pub max_quiet_us: u64,
 }
 
@@ -200,6 +205,8 @@ pub struct LevelController {
     probe_at_us: Option<u64>,
     /// The next probe's gain (compounds while probes hold).
     gain_now: f64,
+    /// Whether the last probe was credited as holding.
+    probe_credited: bool,
 }
 
 impl LevelController {
@@ -238,6 +245,7 @@ impl LevelController {
             quiet_now_us: 0,
             probe_at_us: None,
             gain_now: 0.0,
+            probe_credited: false,
         };
         c.quiet_now_us = c.cfg.quiet_us;
         c.gain_now = c.cfg.probe_gain;
@@ -352,16 +360,26 @@ impl LevelController {
         self.last_congestion_us = Some(now_us);
         self.gain_now = self.cfg.probe_gain;
         if let Some(t) = self.probe_at_us.take() {
-            if now_us.saturating_sub(t) < self.cfg.min_interval_us {
+            if now_us.saturating_sub(t) < self.cfg.quiet_us {
                 // The probe found the ceiling: wait longer before the next.
+                // Judged over the base quiet period, not only until the
+                // probe was credited as holding (`min_interval_us`): a
+                // small overshoot fills the queue slowly, and a failure
+                // seen after the credit must still back off.
                 self.quiet_now_us = (self.quiet_now_us * 2).min(self.cfg.max_quiet_us);
             }
         }
-        let rate = r.goodput_bytes_per_s.filter(|g| g.is_finite() && *g > 0.0);
-        let (Some(rate), Some(l)) = (rate, self.links.get_mut(&link)) else {
+        let Some(l) = self.links.get_mut(&link) else {
             return Vec::new();
         };
-        let budget = (self.cfg.headroom * rate).min(l.capacity);
+        let budget = match r.goodput_bytes_per_s.filter(|g| g.is_finite() && *g > 0.0) {
+            Some(rate) => (self.cfg.headroom * rate).min(l.capacity),
+            // Congested, and nothing carried in the whole window: the hop
+            // is stalled (out of range, a blocked socket). Halve what it
+            // may carry on every such report, down to the coarsest
+            // levels, instead of waiting for a rate that never comes.
+            None => 0.5 * l.budget.unwrap_or(l.capacity),
+        };
         // Only ever lowered here: a congested link does not earn more.
         if l.budget.is_some_and(|b| b <= budget) {
             return Vec::new();
@@ -373,12 +391,16 @@ impl LevelController {
     /// Time passes; probes upward when the links have been quiet.
     pub fn tick(&mut self, now_us: u64) -> Vec<LevelChange> {
         if let Some(t) = self.probe_at_us {
-            if now_us.saturating_sub(t) >= self.cfg.min_interval_us {
+            let age = now_us.saturating_sub(t);
+            if age >= self.cfg.min_interval_us && !self.probe_credited {
                 // The probe held: the next may follow at the base period,
                 // and bolder.
-                self.probe_at_us = None;
+                self.probe_credited = true;
                 self.quiet_now_us = self.cfg.quiet_us;
                 self.gain_now = (self.gain_now * self.cfg.probe_gain).min(self.cfg.max_probe_gain);
+            }
+            if age >= self.cfg.quiet_us {
+                self.probe_at_us = None;
             }
         }
         let quiet = self
@@ -392,11 +414,12 @@ impl LevelController {
         }
         // Raise every budget until some level changes (or all are back at
         // capacity): one upward step per interval.
+        let mut gain = self.gain_now;
         loop {
             let mut raised = false;
             for l in self.links.values_mut() {
                 if let Some(b) = l.budget {
-                    let next = b * self.gain_now;
+                    let next = b * gain;
                     // A budget that does not grow (0) goes back to the
                     // capacity, so the loop ends.
                     l.budget = (next < l.capacity && next > b).then_some(next);
@@ -406,11 +429,15 @@ impl LevelController {
             let changes = self.apply(now_us);
             if !changes.is_empty() {
                 self.probe_at_us = Some(now_us);
+                self.probe_credited = false;
                 return changes;
             }
             if !raised {
                 return changes;
             }
+            // A step that changed no level was too small to count: the
+            // next is the cautious one.
+            gain = self.cfg.probe_gain;
         }
     }
 

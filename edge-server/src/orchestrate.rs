@@ -661,23 +661,28 @@ async fn follow_levels(
     q: &QTable,
     report: Option<(u8, a2uav_common::mav::level_param::LinkValues)>,
 ) -> Result<(), OrchestrateError> {
-    match l.follow(&plan.formation, &plan.mission, q) {
-        Ok(true) => info!("closed loop follows the new formation (its levels are the ceiling)"),
-        Ok(false) => {}
+    let resend = match l.follow(&plan.formation, &plan.mission, q) {
+        Ok(Some(resend)) => {
+            info!("closed loop follows the new formation (its levels are the ceiling)");
+            resend
+        }
+        Ok(None) => Vec::new(),
         Err(e) => {
             warn!(error = %e, "closed loop cannot follow the new formation; levels stay");
             return Ok(());
         }
-    }
-    let changes = match report {
+    };
+    let rebuilt = resend.len();
+    let mut changes = resend;
+    changes.extend(match report {
         Some((uav, v)) => l.report(uav, v),
         None => l.tick(),
-    };
+    });
     if changes.is_empty() {
         return Ok(());
     }
     let mut sets = Vec::new();
-    for c in &changes {
+    for (i, c) in changes.iter().enumerate() {
         let Ok(uav) = u8::try_from(c.uav) else {
             continue;
         };
@@ -689,6 +694,7 @@ async fn follow_levels(
             .and_then(|u| u.level)
             .map(|l| l.get());
         let cause = match report {
+            _ if i < rebuilt => json!("formation"),
             Some((from, v)) => json!({ "link": from, "goodput_bytes_per_s": v.goodput_bytes_per_s,
                                         "queueing_delay_s": v.queueing_delay_s, "queued": v.queued }),
             None => json!("probe"),

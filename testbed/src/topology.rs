@@ -196,6 +196,25 @@ impl Topology {
                 "dev",
                 &pdev,
             ]));
+            // One segment per packet on the shaped side. A tbf change
+            // keeps the packets already queued, and one larger than the
+            // new bucket never gets the tokens to leave: measured here, a
+            // TCP segmentation-offload packet queued at 2.5 MB/s (bucket
+            // 50 kB) blocked the cut link (bucket 16 KiB) until the
+            // restore, a minute later (docs/closed-loop.md). TCP builds no
+            // packet over `gso_max_segs` segments; QUIC (quinn) batches at
+            // most 10 datagrams, under the 16 KiB the bucket never goes
+            // below.
+            out.push(cmd(&[
+                "ip",
+                "-n",
+                &cns,
+                "link",
+                "set",
+                UPLINK_DEV,
+                "gso_max_segs",
+                "1",
+            ]));
             out.push(cmd(&["ip", "-n", &cns, "link", "set", UPLINK_DEV, "up"]));
             out.push(cmd(&["ip", "-n", &pns, "link", "set", &pdev, "up"]));
             out.push(cmd(&[
@@ -264,7 +283,9 @@ impl Topology {
 
     /// The command that shapes child `c`'s uplink to `rate` bytes/s.
     /// Burst: 20 ms of the rate, at least 16 KiB (several full-size
-    /// frames, as a radio's aggregation would); queue: 100 ms of the rate.
+    /// frames, as a radio's aggregation would, and more than any packet
+    /// the shaped side sends: see `gso_max_segs` in [`Self::setup`]);
+    /// queue: 100 ms of the rate.
     pub fn shape(&self, c: u32, s: Setting) -> Vec<String> {
         let rate = s.rate_bytes_per_s;
         let burst = ((rate * 0.02) as u64).max(16 * 1024);
@@ -383,6 +404,19 @@ mod tests {
             setup.iter().any(|c| c.join(" ")
                 == "ip -n a2tbt-u3 route add 10.78.0.1/32 via 10.77.0.14 congctl cubic")
         );
+        // Every shaped side sends one segment per packet, before its link
+        // comes up (a tbf change cannot strand an offload packet larger
+        // than the new bucket).
+        for u in 1..=4 {
+            let ns = format!("a2tbt-u{u}");
+            let at = |want: &str| {
+                setup
+                    .iter()
+                    .position(|c| c.join(" ") == format!("ip -n {ns} link set up0 {want}"))
+            };
+            let (segs, up) = (at("gso_max_segs 1"), at("up"));
+            assert!(segs.is_some() && segs < up, "UAV {u}: {segs:?} {up:?}");
+        }
         assert_eq!(t.teardown().len(), 5);
     }
 

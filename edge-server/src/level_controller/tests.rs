@@ -460,25 +460,45 @@ fn thresholds_that_cannot_work_are_refused_by_name() {
 }
 
 #[test]
-fn a_report_of_zero_goodput_or_an_unknown_link_changes_nothing_and_probing_ends() {
+fn a_congested_report_with_no_rate_halves_the_budget_and_an_unknown_link_changes_nothing() {
     let mut c = one_watcher();
-    let jam = LinkReport {
-        goodput_bytes_per_s: Some(0.0),
+    let planned = c.levels()[&1];
+    // A stalled hop: a queue, and nothing carried in the window (no rate,
+    // or a rate of 0).
+    let stall = LinkReport {
+        goodput_bytes_per_s: None,
         queueing_delay_us: Some(400_000),
         queued: 10,
     };
-    assert!(c.report(1, jam, 1_000_000).is_empty());
-    assert_eq!(c.budget(1), None, "no budget from a rate of 0");
+    assert_eq!(c.report(1, stall, 1_000_000).len(), 1);
+    assert_eq!(c.budget(1), Some(1.25e6), "half the capacity");
+    let zero = LinkReport {
+        goodput_bytes_per_s: Some(0.0),
+        ..stall
+    };
+    let _ = c.report(1, zero, 1_250_000);
+    assert_eq!(c.budget(1), Some(0.625e6));
+    let mut t = 1_250_000;
+    while c.level(1) != Some(CompressionLevel::new(100).unwrap()) {
+        t += 250_000;
+        assert!(t < 10_000_000, "still at {:?}", c.level(1));
+        let _ = c.report(1, stall, t);
+    }
+    assert!(c.level(1).unwrap() > planned);
     // A link the plan does not have is not congestion either.
+    let before = c.budget(1);
     let real = LinkReport {
         goodput_bytes_per_s: Some(10_000.0),
-        ..jam
+        ..stall
     };
-    assert!(c.report(77, real, 2_000_000).is_empty());
-    // Probing from any state returns (the loop ends).
-    for t in (10..200).map(|s| s * 1_000_000) {
+    assert!(c.report(77, real, t + 1).is_empty());
+    assert_eq!((c.budget(77), c.budget(1)), (None, before));
+    // Probing from the stall climbs back to the plan's level, and the
+    // probe loop ends every time (no step runs forever).
+    for t in (12..120).map(|s| s * 1_000_000) {
         let _ = c.tick(t);
     }
+    assert_eq!(c.level(1), Some(planned));
 }
 
 #[test]
@@ -497,8 +517,19 @@ fn the_formations_own_levels_are_the_start_and_the_ceiling() {
     let mut c =
         LevelController::from_plan(ControllerConfig::for_deadline(DELTA), &f, &m, &q).unwrap();
     assert_eq!(c.level(id), Some(CompressionLevel::new(90).unwrap()));
-    // Quiet links for minutes: never above the formation's level.
-    for t in (1..300).map(|s| s * 1_000_000) {
+    // A stall degrades it to the coarsest level; then quiet links for
+    // minutes: the probes climb back to the formation's level, never
+    // above it.
+    let stall = LinkReport {
+        goodput_bytes_per_s: None,
+        queueing_delay_us: Some(400_000),
+        queued: 10,
+    };
+    for i in 0..20 {
+        let _ = c.report(id, stall, i * 250_000);
+    }
+    assert_eq!(c.level(id), Some(CompressionLevel::new(100).unwrap()));
+    for t in (6..300).map(|s| s * 1_000_000) {
         for ch in c.tick(t) {
             assert!(
                 ch.uav != id || ch.level >= CompressionLevel::new(90).unwrap(),

@@ -7,7 +7,7 @@
 # over TCP and over QUIC. Needs root (network namespaces) and the binaries:
 #
 #   cargo build --release -p a2uav-edge -p a2uav-agent -p a2uav-testbed
-#   sudo -E deploy/testbed/matrix.sh out/testbed      # about 20 minutes
+#   sudo -E deploy/testbed/matrix.sh out/testbed      # about 20 minutes (REPEATS=4: 25)
 #
 # BIN_DIR picks the binaries (default target/release). Each run writes
 # OUT/<name>/testbed.json; table.py prints the tables.

@@ -261,6 +261,11 @@ fn without_root_it_refuses_with_a_clear_message() {
         .output()
         .unwrap();
     if o.status.code() == Some(127) || stderr(&o).contains("setpriv:") {
+        assert!(
+            std::env::var_os("A2UAV_REQUIRE_TESTBED").is_none(),
+            "CI must run this: setpriv could not drop privileges: {}",
+            stderr(&o)
+        );
         eprintln!("skipped: setpriv could not drop privileges: {}", stderr(&o));
         return;
     }

@@ -46,7 +46,7 @@
 //!   period found the ceiling; the quiet period doubles (`quiet_us` up to
 //!   `max_quiet_us`), so a link that stays low, or swings faster than the
 //!   loop can follow, costs fewer failed probes. A probe that holds
-//!   (no congestion for `min_interval_us`) resets it. The cap is short (10 s, twice the base period) because a
+//!   (no congestion for `quiet_us`) resets it. The cap is short (10 s, twice the base period) because a
 //!   restored link is found only by probing: with a 60 s cap, measured on
 //!   the testbed's trunk cut, the failed probes of a 60 s cut had grown
 //!   the quiet period to 20–40 s, and for the 20 s after the restore the
@@ -93,8 +93,7 @@ pub struct ControllerConfig {
     /// `probe_gain`, up to this.
     pub max_probe_gain: f64,
     /// A probe that congests a link within `quiet_us` doubles the quiet
-    /// period, up to this (µs); one that holds for `min_interval_us`
-    /// resets it.
+    /// period, up to this (µs); one that holds for `quiet_us` resets it.
     pub max_quiet_us: u64,
 }
 
@@ -162,7 +161,8 @@ pub struct Watcher {
 /// What a hop's uplink reported.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LinkReport {
-    /// Bytes per busy second; `None` before anything was sent.
+    /// Bytes per busy second; `None` when no send ended in the report's
+    /// window (2 s at the agents): nothing sent yet, or a stalled hop.
     pub goodput_bytes_per_s: Option<f64>,
     /// Mean queueing delay over the report's window, µs.
     pub queueing_delay_us: Option<u64>,
@@ -377,8 +377,10 @@ impl LevelController {
             // Congested, and nothing carried in the whole window: the hop
             // is stalled (out of range, a blocked socket). Halve what it
             // may carry on every such report, down to the coarsest
-            // levels, instead of waiting for a rate that never comes.
-            None => 0.5 * l.budget.unwrap_or(l.capacity),
+            // levels, instead of waiting for a rate that never comes. The
+            // floor (a thousandth of the capacity, below any watcher's
+            // coarsest level) keeps a long stall from halving it to 0.
+            None => (0.5 * l.budget.unwrap_or(l.capacity)).max(1e-3 * l.capacity),
         };
         // Only ever lowered here: a congested link does not earn more.
         if l.budget.is_some_and(|b| b <= budget) {
@@ -393,14 +395,17 @@ impl LevelController {
         if let Some(t) = self.probe_at_us {
             let age = now_us.saturating_sub(t);
             if age >= self.cfg.min_interval_us && !self.probe_credited {
-                // The probe held: the next may follow at the base period,
-                // and bolder.
+                // The probe held for an interval: the next may follow,
+                // bolder.
                 self.probe_credited = true;
-                self.quiet_now_us = self.cfg.quiet_us;
                 self.gain_now = (self.gain_now * self.cfg.probe_gain).min(self.cfg.max_probe_gain);
             }
             if age >= self.cfg.quiet_us {
+                // Out of the failure window: the quiet period is the base
+                // one again (reset only now, so that a failure late in the
+                // window doubles the grown period, not the base).
                 self.probe_at_us = None;
+                self.quiet_now_us = self.cfg.quiet_us;
             }
         }
         let quiet = self

@@ -3,7 +3,8 @@
 //! (`edge-server/src/level_controller.rs`) sets watchers' levels.
 //!
 //! - **Link report**, agent → edge, 4 Hz: `DEBUG_VECT` named `A2_LINK`,
-//!   `x` = goodput (bytes per busy second, NaN before anything was sent),
+//!   `x` = goodput (bytes per busy second, NaN when no send ended in the
+//!   last 2 s: nothing sent yet, or a stalled hop),
 //!   `y` = mean queueing delay (s, NaN when no task began sending in the
 //!   window), `z` = tasks waiting. One `DEBUG_VECT` rather than three
 //!   `NAMED_VALUE_FLOAT`s: the three values of one report arrive together

@@ -353,6 +353,59 @@ fn probes_that_hold_compound_and_a_congestion_makes_them_cautious_again() {
 }
 
 #[test]
+fn a_congestion_late_in_a_credited_probes_window_still_backs_off() {
+    let w = Watcher {
+        uav: 1,
+        path: vec![1],
+        profile: fine_profile(),
+    };
+    // A long cap, so that a second doubling shows.
+    let cfg = ControllerConfig {
+        max_quiet_us: 40_000_000,
+        ..ControllerConfig::for_deadline(DELTA)
+    };
+    let mut c = LevelController::new(cfg, FPS, vec![w], &BTreeMap::from([(1, 2.5e6)]));
+    let jam = LinkReport {
+        goodput_bytes_per_s: Some(0.6e6),
+        queueing_delay_us: Some(400_000),
+        queued: 20,
+    };
+    // Ticks every 100 ms from `t` until a probe; its time.
+    let next_probe = |c: &mut LevelController, t: &mut u64| {
+        let start = *t;
+        loop {
+            *t += 100_000;
+            assert!(*t < start + 100_000_000, "no probe");
+            if !c.tick(*t).is_empty() {
+                return *t;
+            }
+        }
+    };
+    let mut t = 0;
+    assert_eq!(c.report(1, jam, t).len(), 1);
+    let mut waits = Vec::new();
+    for _ in 0..2 {
+        let jammed = t;
+        // A probe after the quiet period, a second one when the first is
+        // credited (3 s), and a congestion 1 s later: the second probe
+        // failed.
+        let p1 = next_probe(&mut c, &mut t);
+        waits.push(p1 - jammed);
+        let p2 = next_probe(&mut c, &mut t);
+        assert!((3_000_000..3_200_000).contains(&(p2 - p1)), "{p1} {p2}");
+        t = p2 + 1_000_000;
+        let _ = c.report(1, jam, t);
+    }
+    let jammed = t;
+    waits.push(next_probe(&mut c, &mut t) - jammed);
+    // 5 s, 10 s, 20 s: each failure doubles the period the last one grew,
+    // although a credited probe came in between.
+    for (w, want) in waits.iter().zip([5_000_000, 10_000_000, 20_000_000]) {
+        assert!((want..want + 200_000).contains(w), "waits {waits:?}");
+    }
+}
+
+#[test]
 fn the_controller_starts_from_the_plans_levels() {
     let q = test_q();
     let scen = vec!["maritime".to_string(), "tools".to_string()];

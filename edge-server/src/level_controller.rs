@@ -233,6 +233,8 @@ impl LevelController {
             })
             .collect();
         let mut c = Self {
+            quiet_now_us: cfg.quiet_us,
+            gain_now: cfg.probe_gain,
             cfg,
             fps,
             watchers,
@@ -242,13 +244,9 @@ impl LevelController {
             last_congestion_us: None,
             last_change_us: None,
             changes: 0,
-            quiet_now_us: 0,
             probe_at_us: None,
-            gain_now: 0.0,
             probe_credited: false,
         };
-        c.quiet_now_us = c.cfg.quiet_us;
-        c.gain_now = c.cfg.probe_gain;
         c.levels = c.split_now();
         c.planned = c.levels.clone();
         c

@@ -269,11 +269,7 @@ fn two_watchers_behind_one_trunk_converge_to_the_same_fair_split() {
 #[test]
 fn repeated_reports_of_one_congestion_do_not_spiral() {
     let mut c = one_watcher();
-    let r = LinkReport {
-        goodput_bytes_per_s: Some(0.6e6),
-        queueing_delay_us: Some(400_000),
-        queued: 20,
-    };
+    let r = congested(Some(0.6e6));
     let first = c.report(1, r, 1_000_000);
     assert_eq!(first.len(), 1);
     for i in 2..20 {
@@ -305,34 +301,54 @@ fn fine_profile() -> Vec<QEntry> {
         .collect()
 }
 
-#[test]
-fn probes_that_hold_compound_and_a_congestion_makes_them_cautious_again() {
+/// One watcher with [`fine_profile`] on a 2.5 MB/s uplink.
+fn fine_watcher(cfg: ControllerConfig) -> LevelController {
     let w = Watcher {
         uav: 1,
         path: vec![1],
         profile: fine_profile(),
     };
-    let cfg = ControllerConfig::for_deadline(DELTA);
-    let mut c = LevelController::new(cfg.clone(), FPS, vec![w], &BTreeMap::from([(1, 2.5e6)]));
-    let jam = |g: f64| LinkReport {
-        goodput_bytes_per_s: Some(g),
+    LevelController::new(cfg, FPS, vec![w], &BTreeMap::from([(1, 2.5e6)]))
+}
+
+/// A report of congestion (400 ms of queueing, 20 tasks waiting) with
+/// `goodput` measured (`None`: nothing carried in the window).
+fn congested(goodput: Option<f64>) -> LinkReport {
+    LinkReport {
+        goodput_bytes_per_s: goodput,
         queueing_delay_us: Some(400_000),
         queued: 20,
-    };
-    assert_eq!(c.report(1, jam(0.6e6), 0).len(), 1);
-    let b0 = c.budget(1).unwrap();
-    // Tick every 100 ms, no congestion: each probe's budget against the
-    // one before.
-    let mut budgets = vec![b0];
-    let mut t = 0;
-    while budgets.len() < 4 && t < 60_000_000 {
-        t += 100_000;
-        if !c.tick(t).is_empty() {
-            budgets.push(c.budget(1).unwrap_or(2.5e6));
+    }
+}
+
+/// Ticks every 100 ms after `t` until a probe changes a level; its time.
+fn next_probe(c: &mut LevelController, t: &mut u64) -> u64 {
+    let start = *t;
+    loop {
+        *t += 100_000;
+        assert!(
+            *t < start + 100_000_000,
+            "no probe within 100 s of {start} µs"
+        );
+        if !c.tick(*t).is_empty() {
+            return *t;
         }
     }
+}
+
+#[test]
+fn probes_that_hold_compound_and_a_congestion_makes_them_cautious_again() {
+    let mut c = fine_watcher(ControllerConfig::for_deadline(DELTA));
+    let jam = congested(Some(0.6e6));
+    assert_eq!(c.report(1, jam, 0).len(), 1);
+    // No congestion: each probe's budget against the one before.
+    let mut budgets = vec![c.budget(1).unwrap()];
+    let mut t = 0;
+    for _ in 0..3 {
+        next_probe(&mut c, &mut t);
+        budgets.push(c.budget(1).unwrap_or(2.5e6));
+    }
     let ratios: Vec<f64> = budgets.windows(2).map(|b| b[1] / b[0]).collect();
-    assert_eq!(budgets.len(), 4, "budgets {budgets:?} by {t} µs");
     for (r, want) in ratios.iter().zip([1.5, 2.25]) {
         assert!((r - want).abs() < 1e-9, "ratios {ratios:?}");
     }
@@ -342,45 +358,21 @@ fn probes_that_hold_compound_and_a_congestion_makes_them_cautious_again() {
     assert_eq!(c.budget(1), None, "ratios {ratios:?}");
     // A congestion sets the gain back: the next probe is 1.5× again.
     t += 1_000_000;
-    assert_eq!(c.report(1, jam(0.6e6), t).len(), 1);
+    assert_eq!(c.report(1, jam, t).len(), 1);
     let b = c.budget(1).unwrap();
-    let until = t + 60_000_000;
-    while c.tick(t).is_empty() && t < until {
-        t += 100_000;
-    }
+    next_probe(&mut c, &mut t);
     assert!((c.budget(1).unwrap() / b - 1.5).abs() < 1e-9);
     assert_eq!(c.changes(), 6);
 }
 
 #[test]
 fn a_congestion_late_in_a_credited_probes_window_still_backs_off() {
-    let w = Watcher {
-        uav: 1,
-        path: vec![1],
-        profile: fine_profile(),
-    };
     // A long cap, so that a second doubling shows.
-    let cfg = ControllerConfig {
+    let mut c = fine_watcher(ControllerConfig {
         max_quiet_us: 40_000_000,
         ..ControllerConfig::for_deadline(DELTA)
-    };
-    let mut c = LevelController::new(cfg, FPS, vec![w], &BTreeMap::from([(1, 2.5e6)]));
-    let jam = LinkReport {
-        goodput_bytes_per_s: Some(0.6e6),
-        queueing_delay_us: Some(400_000),
-        queued: 20,
-    };
-    // Ticks every 100 ms from `t` until a probe; its time.
-    let next_probe = |c: &mut LevelController, t: &mut u64| {
-        let start = *t;
-        loop {
-            *t += 100_000;
-            assert!(*t < start + 100_000_000, "no probe");
-            if !c.tick(*t).is_empty() {
-                return *t;
-            }
-        }
-    };
+    });
+    let jam = congested(Some(0.6e6));
     let mut t = 0;
     assert_eq!(c.report(1, jam, t).len(), 1);
     let mut waits = Vec::new();
@@ -518,11 +510,7 @@ fn a_congested_report_with_no_rate_halves_the_budget_and_an_unknown_link_changes
     let planned = c.levels()[&1];
     // A stalled hop: a queue, and nothing carried in the window (no rate,
     // or a rate of 0).
-    let stall = LinkReport {
-        goodput_bytes_per_s: None,
-        queueing_delay_us: Some(400_000),
-        queued: 10,
-    };
+    let stall = congested(None);
     assert_eq!(c.report(1, stall, 1_000_000).len(), 1);
     assert_eq!(c.budget(1), Some(1.25e6), "half the capacity");
     let zero = LinkReport {
@@ -573,11 +561,7 @@ fn the_formations_own_levels_are_the_start_and_the_ceiling() {
     // A stall degrades it to the coarsest level; then quiet links for
     // minutes: the probes climb back to the formation's level, never
     // above it.
-    let stall = LinkReport {
-        goodput_bytes_per_s: None,
-        queueing_delay_us: Some(400_000),
-        queued: 10,
-    };
+    let stall = congested(None);
     for i in 0..20 {
         let _ = c.report(id, stall, i * 250_000);
     }

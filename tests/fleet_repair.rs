@@ -771,6 +771,10 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
         f.edge.events_named("plan_pushed").is_empty(),
         "nothing pushed"
     );
+    // The edge stops first: an agent that stops goes silent while its
+    // uplink drains (up to its flush time), and a running edge would rightly
+    // take a silent relay for lost and repair around it.
+    assert!(f.edge.terminate(Duration::from_secs(30)).success());
     for (id, a) in f.agents.iter_mut() {
         assert!(a.terminate(Duration::from_secs(15)).success());
         // The new edge sent nobody anything, so nobody moved.
@@ -781,7 +785,6 @@ fn a_restarted_edge_moves_no_uav_and_the_tasks_flow_again() {
             before[id]
         );
     }
-    assert!(f.edge.terminate(Duration::from_secs(30)).success());
     // One report over both edges: the record's equals the last edge's.
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(f.dir.path("report.json")).unwrap()).unwrap();

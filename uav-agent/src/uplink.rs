@@ -135,6 +135,64 @@ async fn connect(
     Ok((conn, fd))
 }
 
+/// When the uplink must give up: shutdown (`stop` raised) starts the
+/// flush time, and the deadline is its end.
+///
+/// Every wait of the uplinks (idle, a write, a reconnect backoff) watches
+/// it, and every pass of their loops [`polls`](Self::poll) it: a loop that
+/// never waits (a relay's children keep the queue full while the next hop
+/// refuses connections) would otherwise never see the stop, and the agent
+/// would ignore SIGTERM for as long as the hop stays down.
+pub(crate) struct Flush {
+    stop: watch::Receiver<bool>,
+    flush: Duration,
+    deadline: Option<Instant>,
+}
+
+impl Flush {
+    pub(crate) fn new(stop: watch::Receiver<bool>, flush: Duration) -> Self {
+        Self {
+            stop,
+            flush,
+            deadline: None,
+        }
+    }
+
+    fn begin(&mut self) {
+        if self.deadline.is_none() {
+            self.deadline = Some(Instant::now() + self.flush);
+        }
+    }
+
+    /// Notes a stop raised meanwhile, without waiting.
+    pub(crate) fn poll(&mut self) {
+        if self.deadline.is_none() && *self.stop.borrow() {
+            self.begin();
+        }
+    }
+
+    pub(crate) fn stopping(&self) -> bool {
+        self.deadline.is_some()
+    }
+
+    /// The end of the flush time; far in the future before shutdown.
+    pub(crate) fn deadline(&self) -> Instant {
+        self.deadline
+            .unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365))
+    }
+
+    /// Resolves when shutdown begins (or the stop's sender is gone); only
+    /// for a `select!` branch guarded by `!stopping()`.
+    pub(crate) async fn raised(&mut self) {
+        while !*self.stop.borrow_and_update() {
+            if self.stop.changed().await.is_err() {
+                break;
+            }
+        }
+        self.begin();
+    }
+}
+
 /// Tasks the channel in front of the uplink holds while the policy is
 /// full: the bound on what waits at this UAV is `queue` + this.
 pub const HANDOFF: usize = 8;
@@ -151,10 +209,11 @@ pub async fn run(
     cfg: UplinkConfig,
     mut upstream: watch::Receiver<Upstream>,
     mut rx: mpsc::Receiver<QueuedTask>,
-    mut stop: watch::Receiver<bool>,
+    stop: watch::Receiver<bool>,
     stats: StatsHandle,
 ) {
     let mut policy = UplinkPolicy::new(cfg.deadline_us, cfg.queue, cfg.hopeless_drop);
+    let mut flush = Flush::new(stop, cfg.flush);
     let mut conn: Option<Conn> = None;
     // The socket under `conn` (TLS included), for its send queue.
     let mut conn_fd: Option<std::os::fd::RawFd> = None;
@@ -163,11 +222,12 @@ pub async fn run(
         mut hop,
     } = upstream.borrow_and_update().clone();
     let mut backoff = Backoff::new();
-    // Far future until shutdown starts.
-    let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
-    let mut stopping = false;
     let mut open = true;
     'tasks: loop {
+        flush.poll();
+        if Instant::now() >= flush.deadline() {
+            break 'tasks;
+        }
         intake(&mut rx, &mut policy, &mut open);
         let ahead = conn_fd.map_or(0, send_queue_bytes);
         let task = match policy.next_behind(now_us(), ahead) {
@@ -179,15 +239,13 @@ pub async fn run(
             }
             Next::Idle if !open => break 'tasks,
             Next::Idle => {
+                let (stopping, hard_stop) = (flush.stopping(), flush.deadline());
                 tokio::select! {
                     t = rx.recv() => match t {
                         Some(t) => policy.push(t, now_us()),
                         None => open = false,
                     },
-                    _ = stop.changed(), if !stopping => {
-                        stopping = true;
-                        hard_stop = Instant::now() + cfg.flush;
-                    }
+                    () = flush.raised(), if !stopping => {}
                     () = sleep_until(hard_stop) => break 'tasks,
                 }
                 continue;
@@ -207,13 +265,20 @@ pub async fn run(
             hop = next.hop;
         }
         loop {
+            flush.poll();
             if !on_time(task.created_us, now_us(), cfg.deadline_us) {
                 stats.drop_task(DropReason::Expired, Some(task.origin));
                 continue 'tasks;
             }
             if conn.is_none() {
+                // A connect attempt ends with the flush time too.
+                let left = flush.deadline().saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    stats.drop_task(DropReason::Shutdown, Some(task.origin));
+                    break 'tasks;
+                }
                 match timeout(
-                    Duration::from_secs(2),
+                    Duration::from_secs(2).min(left),
                     connect(&target, hop, cfg.tls.as_ref()),
                 )
                 .await
@@ -232,19 +297,27 @@ pub async fn run(
                             // A TLS failure (wrong certificate, revoked) is worth a line.
                             warn!(upstream = %target, error = %e, retry_in = ?d, "cannot connect to the next hop");
                         }
-                        if Instant::now() + d >= hard_stop {
+                        if Instant::now() + d >= flush.deadline() {
                             stats.drop_task(DropReason::Shutdown, Some(task.origin));
                             break 'tasks;
                         }
-                        wait_out_backoff(d, &mut rx, &mut policy, &mut open, &stats).await;
+                        wait_out_backoff(d, &mut rx, &mut policy, &mut open, &stats, &mut flush)
+                            .await;
                         continue;
                     }
                     Err(_) => {
                         debug!(upstream = %target, "connect timed out");
                         // A link that drops packets rather than refusing:
                         // the same intake and expiry before the next try.
-                        wait_out_backoff(Duration::ZERO, &mut rx, &mut policy, &mut open, &stats)
-                            .await;
+                        wait_out_backoff(
+                            Duration::ZERO,
+                            &mut rx,
+                            &mut policy,
+                            &mut open,
+                            &stats,
+                            &mut flush,
+                        )
+                        .await;
                         continue;
                     }
                 }
@@ -261,6 +334,7 @@ pub async fn run(
             tokio::pin!(send);
             let wrote = loop {
                 let taking = open && policy.has_room();
+                let (stopping, hard_stop) = (flush.stopping(), flush.deadline());
                 let recheck = Instant::now() + Duration::from_millis(50);
                 tokio::select! {
                     r = &mut send => break Some(r),
@@ -285,10 +359,7 @@ pub async fn run(
                     },
                     // Shutdown begins while a write is stuck: the flush
                     // time starts now, not when the write ends.
-                    _ = stop.changed(), if !stopping => {
-                        stopping = true;
-                        hard_stop = Instant::now() + cfg.flush;
-                    }
+                    () = flush.raised(), if !stopping => {}
                     () = sleep_until(hard_stop) => break None,
                 }
             };
@@ -348,14 +419,17 @@ pub(crate) fn intake(
 /// deadline passes, so generation keeps its pace and the drop is counted,
 /// instead of every producer blocking until the hop comes back. While the
 /// queue is full it looks again every 50 ms for a task that has expired.
+/// Shutdown cuts the wait short: it returns when the stop is raised and at
+/// the end of the flush time.
 pub(crate) async fn wait_out_backoff(
     d: Duration,
     rx: &mut mpsc::Receiver<QueuedTask>,
     policy: &mut UplinkPolicy,
     open: &mut bool,
     stats: &StatsHandle,
+    flush: &mut Flush,
 ) {
-    let wake = Instant::now() + d;
+    let wake = (Instant::now() + d).min(flush.deadline());
     loop {
         while let Some(t) = policy.pop_expired(now_us()) {
             stats.drop_task(DropReason::Expired, Some(t.origin));
@@ -364,8 +438,10 @@ pub(crate) async fn wait_out_backoff(
         publish(stats, policy);
         let taking = *open && policy.has_room();
         let recheck = Instant::now() + Duration::from_millis(50);
+        let stopping = flush.stopping();
         tokio::select! {
             () = sleep_until(wake) => return,
+            () = flush.raised(), if !stopping => return,
             t = rx.recv(), if taking => match t {
                 Some(t) => policy.push(t, now_us()),
                 None => *open = false,

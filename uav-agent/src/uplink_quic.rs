@@ -24,7 +24,7 @@ use tracing::{debug, info, warn};
 
 use crate::stats::{DropReason, StatsHandle};
 use crate::uplink::{
-    Backoff, QueuedTask, UplinkConfig, Upstream, intake, publish, wait_out_backoff,
+    Backoff, Flush, QueuedTask, UplinkConfig, Upstream, intake, publish, wait_out_backoff,
 };
 use crate::uplink_policy::{Next, UplinkPolicy};
 
@@ -108,9 +108,10 @@ pub async fn run(
     tls: FleetTls,
     mut upstream: watch::Receiver<Upstream>,
     mut rx: mpsc::Receiver<QueuedTask>,
-    mut stop: watch::Receiver<bool>,
+    stop: watch::Receiver<bool>,
     stats: StatsHandle,
 ) {
+    let mut flush = Flush::new(stop, cfg.flush);
     let client = match tls.client_config() {
         Ok(c) => c,
         Err(e) => {
@@ -136,8 +137,6 @@ pub async fn run(
     let slots = Arc::new(Semaphore::new(IN_FLIGHT));
     // Each stream's origin UAV and next hop, with its outcome.
     let mut streams: JoinSet<(u32, NextHop, Outcome)> = JoinSet::new();
-    let mut hard_stop = Instant::now() + Duration::from_secs(86_400 * 365);
-    let mut stopping = false;
     let mut open = true;
 
     let account = |policy: &mut UplinkPolicy,
@@ -165,6 +164,13 @@ pub async fn run(
         if !open && streams.is_empty() && policy.is_empty() {
             break;
         }
+        // The select below is biased towards work: a stop raised while
+        // there always is some must be seen here.
+        flush.poll();
+        let (stopping, hard_stop) = (flush.stopping(), flush.deadline());
+        if Instant::now() >= hard_stop {
+            break;
+        }
         let permit = tokio::select! {
             biased;
             Some(r) = streams.join_next(), if !streams.is_empty() => {
@@ -182,11 +188,7 @@ pub async fn run(
                 }
                 continue;
             }
-            _ = stop.changed(), if !stopping => {
-                stopping = true;
-                hard_stop = Instant::now() + cfg.flush;
-                continue;
-            }
+            () = flush.raised(), if !stopping => continue,
             () = sleep_until(hard_stop) => break,
         };
         if upstream.has_changed().unwrap_or(false) {
@@ -209,10 +211,15 @@ pub async fn run(
             let name = Identity::from(target.hop).dns_name();
             let connected = match resolve(&target.addr).await {
                 Some(a) => match endpoint.connect(a, &name) {
-                    Ok(c) => timeout(Duration::from_secs(3), c)
-                        .await
-                        .ok()
-                        .and_then(Result::ok),
+                    // A handshake ends with the flush time too.
+                    Ok(c) => timeout(
+                        Duration::from_secs(3)
+                            .min(flush.deadline().saturating_duration_since(Instant::now())),
+                        c,
+                    )
+                    .await
+                    .ok()
+                    .and_then(Result::ok),
                     Err(e) => {
                         warn!(upstream = %target.addr, error = %e, "cannot start a QUIC connection");
                         None
@@ -229,12 +236,12 @@ pub async fn run(
                 None => {
                     let d = backoff.next_delay();
                     debug!(upstream = %target.addr, retry_in = ?d, "next hop unreachable over QUIC");
-                    if Instant::now() + d >= hard_stop {
+                    if Instant::now() + d >= flush.deadline() {
                         break;
                     }
                     // The queue keeps its tasks, less those that die
                     // meanwhile, and keeps taking new ones.
-                    wait_out_backoff(d, &mut rx, &mut policy, &mut open, &stats).await;
+                    wait_out_backoff(d, &mut rx, &mut policy, &mut open, &stats, &mut flush).await;
                     continue;
                 }
             }

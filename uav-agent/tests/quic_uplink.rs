@@ -3,6 +3,8 @@
 //! deadline (here: a stalled peer that grants 4 KiB per stream and never
 //! reads) is reset and counted `expired_in_flight`; a task the project's
 //! own receiver refuses (over its payload limit) is counted `refused`.
+//! A stop raised while no next hop answers ends the uplink at its flush
+//! time, though its queue is never empty.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -180,4 +182,73 @@ async fn frames_the_next_hop_refuses_are_counted_as_refused_not_expired() {
     assert_eq!(st.sent, 0, "{st:?}");
     assert_eq!(st.dropped.get(&DropReason::Refused), Some(&10), "{st:?}");
     assert_eq!(st.dropped_total(), 10, "{st:?}");
+}
+
+/// A stop raised while the uplink retries a next hop that never answers,
+/// with producers keeping its queue full: the uplink ends at its flush time
+/// (its work-first select once never looked at the stop) and counts every
+/// task it took as dropped for shutdown.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_ends_the_uplink_while_no_next_hop_answers() {
+    let dir = std::env::temp_dir().join(format!("a2uav-quic-uplink-{}-silent", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    certs::init(&dir, 1).unwrap();
+    certs::issue(&dir, Identity::Uav(2), 1).unwrap();
+    // A UDP port nothing reads: every handshake times out.
+    let addr = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let (tx, rx) = mpsc::channel(4);
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (_up_tx, up_rx) = watch::channel(Upstream {
+        addr: addr.to_string(),
+        hop: NextHop::Edge,
+    });
+    let stats = StatsHandle::default();
+    let cfg = UplinkConfig {
+        deadline_us: 600_000_000,
+        flush: Duration::from_millis(200),
+        tls: None,
+        queue: 4,
+        hopeless_drop: false,
+    };
+    let tls = FleetTls::load(&dir, Identity::Uav(2)).unwrap();
+    let up = tokio::spawn(uplink_quic::run(
+        cfg,
+        tls,
+        up_rx,
+        rx,
+        stop_rx,
+        stats.clone(),
+    ));
+    let producer = tokio::spawn(async move {
+        let mut taken = 0u64;
+        while tx.send(common::task(taken, 1000)).await.is_ok() {
+            taken += 1;
+        }
+        taken
+    });
+    // A handshake has failed and the uplink waits out its backoff with
+    // tasks queued.
+    tokio::time::timeout(
+        Duration::from_secs(30),
+        stats.wait_for(|s| s.link.queued >= 3),
+    )
+    .await
+    .unwrap_or_else(|_| panic!("the queue never filled: {:?}", stats.snapshot()));
+    let _ = stop_tx.send(true);
+    tokio::time::timeout(Duration::from_secs(20), up)
+        .await
+        .unwrap_or_else(|_| panic!("the uplink ignored the stop: {:?}", stats.snapshot()))
+        .unwrap();
+    let taken = producer.await.unwrap();
+    let st = stats.snapshot();
+    assert_eq!(st.sent, 0, "{st:?}");
+    assert_eq!(
+        st.dropped.get(&DropReason::Shutdown).copied().unwrap_or(0),
+        taken,
+        "every task taken ended as dropped for shutdown: {st:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,7 +2,10 @@
 //! the socket buffers are full the write does not move, and the tasks
 //! queued behind it must leave as they expire, so the camera that feeds
 //! the uplink is never held up (a stalled relay on the emulated radio
-//! testbed once held a watcher's generator for minutes).
+//! testbed once held a watcher's generator for minutes). And against a
+//! next hop that refuses every connection while producers keep the queue
+//! full: shutdown still ends the uplink (it once retried for as long as
+//! the hop stayed down, and a relay whose edge had died ignored SIGTERM).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -81,5 +84,63 @@ async fn a_hop_that_stops_reading_does_not_hold_up_the_camera() {
         st.sent + st.dropped_total(),
         TASKS,
         "every task ended: {st:?}"
+    );
+}
+
+/// A stop raised while the uplink retries a next hop that refuses, with the
+/// queue full of tasks that will not expire: the uplink ends at its flush
+/// time and counts every task it took as dropped for shutdown.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_ends_the_uplink_while_the_next_hop_refuses() {
+    // An address nothing listens on: every connect is refused.
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let (tx, rx) = mpsc::channel(4);
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (_up_tx, up_rx) = watch::channel(Upstream {
+        addr: addr.to_string(),
+        hop: NextHop::Edge,
+    });
+    let stats = StatsHandle::default();
+    let cfg = UplinkConfig {
+        // Nothing expires: the queue stays full, so the uplink never idles.
+        deadline_us: 600_000_000,
+        flush: Duration::from_millis(200),
+        tls: None,
+        queue: 4,
+        hopeless_drop: false,
+    };
+    let up = tokio::spawn(uplink::run(cfg, up_rx, rx, stop_rx, stats.clone()));
+    // A producer that never lets up (a relay's children); it ends when the
+    // uplink closes its queue.
+    let producer = tokio::spawn(async move {
+        let mut taken = 0u64;
+        while tx.send(common::task(taken, 1000)).await.is_ok() {
+            taken += 1;
+        }
+        taken
+    });
+    // The uplink is in its reconnect backoff with a full queue.
+    tokio::time::timeout(
+        Duration::from_secs(30),
+        stats.wait_for(|s| s.link.queued >= 3),
+    )
+    .await
+    .unwrap_or_else(|_| panic!("the queue never filled: {:?}", stats.snapshot()));
+    let _ = stop_tx.send(true);
+    // The bound turns a hang into a failure (the flush time is 200 ms).
+    tokio::time::timeout(Duration::from_secs(20), up)
+        .await
+        .unwrap_or_else(|_| panic!("the uplink ignored the stop: {:?}", stats.snapshot()))
+        .unwrap();
+    let taken = producer.await.unwrap();
+    let st = stats.snapshot();
+    assert_eq!(st.sent, 0, "{st:?}");
+    assert_eq!(
+        st.dropped.get(&DropReason::Shutdown).copied().unwrap_or(0),
+        taken,
+        "every task taken ended as dropped for shutdown: {st:?}"
     );
 }

@@ -346,16 +346,22 @@ fn an_ns3_failure_is_reported_with_its_output() {
     let dir = TempDir::new("evaluate-bad");
     let input = dir.path("bad.txt");
     std::fs::write(&input, "node 0 0 0\nroute 5 0\n").unwrap();
-    let e = a2uav_edge::evaluate::simulate(&a2uav_edge::evaluate::default_ns3_binary(), &input)
-        .unwrap_err();
+    let e = a2uav_edge::evaluation::evaluate::simulate(
+        &a2uav_edge::evaluation::evaluate::default_ns3_binary(),
+        &input,
+    )
+    .unwrap_err();
     assert!(
         e.contains("ns-3 failed") && e.contains("unknown node"),
         "{e}"
     );
     let input2 = dir.path("garbage.txt");
     std::fs::write(&input2, "node 0 0 0\nbanana\n").unwrap();
-    let e = a2uav_edge::evaluate::simulate(&a2uav_edge::evaluate::default_ns3_binary(), &input2)
-        .unwrap_err();
+    let e = a2uav_edge::evaluation::evaluate::simulate(
+        &a2uav_edge::evaluation::evaluate::default_ns3_binary(),
+        &input2,
+    )
+    .unwrap_err();
     assert!(e.contains("cannot parse"), "{e}");
     // Sweep g's records: a failure needs per-hop TCP, a reroute known nodes.
     for (text, want) in [
@@ -371,9 +377,11 @@ fn an_ns3_failure_is_reported_with_its_output() {
         ("node 0 0 0\nfail soon 1\n", "cannot parse"),
     ] {
         std::fs::write(&input2, text).unwrap();
-        let e =
-            a2uav_edge::evaluate::simulate(&a2uav_edge::evaluate::default_ns3_binary(), &input2)
-                .unwrap_err();
+        let e = a2uav_edge::evaluation::evaluate::simulate(
+            &a2uav_edge::evaluation::evaluate::default_ns3_binary(),
+            &input2,
+        )
+        .unwrap_err();
         assert!(e.contains(want), "{text}: {e}");
     }
 }

@@ -13,36 +13,29 @@
 //! - [`control`]: the MAVLink control plane, a thin loop around it.
 //! - [`orchestrate`]: `serve --mission`: plan, push over MAVLink, serve, repair, take operator commands.
 //! - [`mission_edit`], [`operator`]: operator commands (add/remove a target) and the control socket.
-//! - [`evaluate`], [`sweeps`]: the paper's experiments with ns-3 as the network (`evaluate`).
-//! - [`sweep_jobs`]: a sweep as job files for GNU parallel or Slurm, and their collection.
-//! - [`failure_sweep`]: sweep g, a relay fails: no repair, local repair, full re-plan.
-//! - [`holdout`]: cross-fitting folds, so plans and scores never share images.
-//! - [`paired`]: Greedy − best STBA on the same seeds, with its interval.
+//! - [`evaluation`]: the paper's experiments with ns-3 as the network
+//!   (`a2uav-edge evaluate`): sweeps, their job files, the failure sweep,
+//!   cross-fitting folds, paired statistics and the link calibration. Its
+//!   own module tree: nothing on the serve path depends on it.
 //! - [`config`]: `edge.toml` + flags.
 pub mod analyzer;
 pub mod battery_watch;
-pub mod calibrate;
 pub mod classifier;
 pub mod closed_loop;
 pub mod config;
 pub mod control;
 pub mod dashboard;
-pub mod evaluate;
-pub mod failure_sweep;
+pub mod evaluation;
 pub mod fleet_controller;
-pub mod holdout;
 pub mod level_controller;
 pub mod metrics;
 pub mod mission_edit;
 pub mod model;
 pub mod operator;
 pub mod orchestrate;
-pub mod paired;
 pub mod planner;
 pub mod plots;
 pub mod preprocess;
 pub mod record;
 pub mod report;
 pub mod serve;
-pub mod sweep_jobs;
-pub mod sweeps;

@@ -80,7 +80,7 @@ pub(crate) struct EvalArgs {
     /// Target placement: `paper` (uniform over the area) or `reachable`
     /// (within r_com × UAVs/targets of σ, so every target can be covered).
     #[arg(long, value_enum, default_value = "paper")]
-    pub(crate) geometry: a2uav_edge::sweeps::Geometry,
+    pub(crate) geometry: a2uav_edge::evaluation::sweeps::Geometry,
     /// Write the sweep's runs as job files into DIR instead of running
     /// them (for GNU parallel or a Slurm array; docs/evaluation.md).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["job", "collect"])]
@@ -96,8 +96,8 @@ pub(crate) struct EvalArgs {
 
 impl EvalArgs {
     /// The simulated network the flags describe.
-    fn net_params(&self) -> a2uav_edge::evaluate::NetParams {
-        a2uav_edge::evaluate::NetParams {
+    fn net_params(&self) -> a2uav_edge::evaluation::evaluate::NetParams {
+        a2uav_edge::evaluation::evaluate::NetParams {
             psi: self.psi,
             tcp: self.tcp.clone(),
             rts_cts: !self.no_rts_cts,
@@ -119,7 +119,7 @@ pub(crate) fn chain_command(a: &EvalArgs) -> anyhow::Result<()> {
     let ns3 = a
         .ns3
         .clone()
-        .unwrap_or_else(a2uav_edge::evaluate::default_ns3_binary);
+        .unwrap_or_else(a2uav_edge::evaluation::evaluate::default_ns3_binary);
     anyhow::ensure!(
         ns3.exists(),
         "{}: the ns-3 scenario program is missing; run deploy/setup.sh (or pass --ns3)",
@@ -136,7 +136,7 @@ pub(crate) fn chain_command(a: &EvalArgs) -> anyhow::Result<()> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
-    let points = a2uav_edge::calibrate::run_chains(
+    let points = a2uav_edge::evaluation::calibrate::run_chains(
         &ns3,
         &a.out.join("cache"),
         &a.chain_hops,
@@ -149,22 +149,27 @@ pub(crate) fn chain_command(a: &EvalArgs) -> anyhow::Result<()> {
     .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
     let csv = a.out.join("chain.csv");
-    std::fs::write(&csv, a2uav_edge::calibrate::to_csv(&points))
+    std::fs::write(&csv, a2uav_edge::evaluation::calibrate::to_csv(&points))
         .with_context(|| format!("{}", csv.display()))?;
     println!("wrote {}", csv.display());
     println!(
         "goodput of one {} kB stream offered at {} MB/s over an n-hop chain ({} m hops):",
-        a2uav_edge::calibrate::TASK_BYTES / 1000,
-        f64::from(a2uav_edge::calibrate::TASK_BYTES) * a2uav_edge::calibrate::FPS / 1e6,
-        a2uav_edge::calibrate::SPACING_M
+        a2uav_edge::evaluation::calibrate::TASK_BYTES / 1000,
+        f64::from(a2uav_edge::evaluation::calibrate::TASK_BYTES)
+            * a2uav_edge::evaluation::calibrate::FPS
+            / 1e6,
+        a2uav_edge::evaluation::calibrate::SPACING_M
     );
-    print!("{}", a2uav_edge::calibrate::to_markdown(&points));
+    print!(
+        "{}",
+        a2uav_edge::evaluation::calibrate::to_markdown(&points)
+    );
     Ok(())
 }
 
 pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
+    use a2uav_edge::evaluation::sweeps::{SweepOptions, run_sweep};
     use a2uav_edge::planner::PlannerKind;
-    use a2uav_edge::sweeps::{SweepOptions, run_sweep};
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(t)
@@ -181,14 +186,15 @@ pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
     let ns3 = a
         .ns3
         .clone()
-        .unwrap_or_else(a2uav_edge::evaluate::default_ns3_binary);
+        .unwrap_or_else(a2uav_edge::evaluation::evaluate::default_ns3_binary);
     if let Some(job) = &a.job {
-        let out = a2uav_edge::sweep_jobs::run_job(job, &ns3).map_err(anyhow::Error::msg)?;
+        let out =
+            a2uav_edge::evaluation::sweep_jobs::run_job(job, &ns3).map_err(anyhow::Error::msg)?;
         println!("wrote {}", out.display());
         return Ok(());
     }
     if let Some(dir) = &a.collect {
-        let c = a2uav_edge::sweep_jobs::collect(dir).map_err(anyhow::Error::msg)?;
+        let c = a2uav_edge::evaluation::sweep_jobs::collect(dir).map_err(anyhow::Error::msg)?;
         println!(
             "collected {} runs of sweep {} from {} ({} failed)",
             c.results.len(),
@@ -223,7 +229,7 @@ pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
         qtable.display()
     );
     // Every fold must leave each scenario images to learn from and to score.
-    let sizes = a2uav_edge::holdout::fold_sizes(&q, a.folds)
+    let sizes = a2uav_edge::evaluation::holdout::fold_sizes(&q, a.folds)
         .map_err(|e| anyhow::anyhow!("--folds {}: {}: {e}", a.folds, qtable.display()))?;
     if a.folds == 1 {
         eprintln!("warning: --folds 1 plans and scores on the same images (overlap)");
@@ -284,7 +290,7 @@ pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
         geometry: a.geometry,
     };
     if let Some(dir) = &a.write_jobs {
-        let jobs = a2uav_edge::sweep_jobs::write_jobs(&a.sweep, &q, &o, dir)
+        let jobs = a2uav_edge::evaluation::sweep_jobs::write_jobs(&a.sweep, &q, &o, dir)
             .map_err(anyhow::Error::msg)?;
         let list = dir.canonicalize()?.join("jobs.txt");
         println!("wrote {} jobs, listed in {}", jobs.len(), list.display());
@@ -328,10 +334,10 @@ pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
 fn publish(
     out: &std::path::Path,
     sweep: &str,
-    results: &[a2uav_edge::sweeps::RunResult],
+    results: &[a2uav_edge::evaluation::sweeps::RunResult],
     errors: &[String],
 ) -> anyhow::Result<()> {
-    use a2uav_edge::sweeps::{aggregate, to_csv};
+    use a2uav_edge::evaluation::sweeps::{aggregate, to_csv};
     let rows = aggregate(results);
     let csv = out.join(format!("{sweep}.csv"));
     std::fs::write(&csv, to_csv(&rows)).with_context(|| format!("{}", csv.display()))?;
@@ -352,7 +358,7 @@ fn publish(
     let folds = out.join(format!("{sweep}-folds.json"));
     let x = match std::fs::read_to_string(&folds)
         .ok()
-        .and_then(|t| serde_json::from_str::<a2uav_edge::holdout::FoldSizes>(&t).ok())
+        .and_then(|t| serde_json::from_str::<a2uav_edge::evaluation::holdout::FoldSizes>(&t).ok())
     {
         Some(f) if sweep != "f" => format!("{x}   ({})", f.caption()),
         _ => x.to_string(),
@@ -386,10 +392,10 @@ fn publish(
         "all %: of every target's tasks; covered %: of the covered targets' tasks \
          (the paper's metric), bound: the model uncompressed with no latency"
     );
-    let paired = a2uav_edge::paired::greedy_vs_best_stba(results);
+    let paired = a2uav_edge::evaluation::paired::greedy_vs_best_stba(results);
     if !paired.is_empty() {
         let p = out.join(format!("{sweep}-paired.csv"));
-        std::fs::write(&p, a2uav_edge::paired::to_csv(&paired))
+        std::fs::write(&p, a2uav_edge::evaluation::paired::to_csv(&paired))
             .with_context(|| format!("{}", p.display()))?;
         println!("wrote {}", p.display());
         println!("Greedy − best STBA, paired over the same seeds (percentage points):");
@@ -428,7 +434,7 @@ fn failure_command(
     q: &a2uav_common::planning::qtable::QTable,
     ns3: PathBuf,
 ) -> anyhow::Result<()> {
-    use a2uav_edge::failure_sweep::{self as g, Response};
+    use a2uav_edge::evaluation::failure_sweep::{self as g, Response};
     use rayon::prelude::*;
     g::check_tasks(a.tasks, a2uav_common::planning::mission::defaults::FPS)
         .map_err(anyhow::Error::msg)?;
@@ -566,7 +572,7 @@ fn failure_command(
     let p = a.out.join("g-paired.csv");
     std::fs::write(&p, paired_csv).with_context(|| format!("{}", p.display()))?;
     println!("wrote {}", p.display());
-    let rows: Vec<a2uav_edge::sweeps::Row> = sums
+    let rows: Vec<a2uav_edge::evaluation::sweeps::Row> = sums
         .iter()
         .flat_map(|s| {
             [
@@ -574,7 +580,7 @@ fn failure_command(
                 (1.0, "after 15 s", s.after_pct),
                 (2.0, "orphaned targets, after 15 s", s.orphaned_after_pct),
             ]
-            .map(|(x, label, (m, h))| a2uav_edge::sweeps::Row {
+            .map(|(x, label, (m, h))| a2uav_edge::evaluation::sweeps::Row {
                 sweep: "g".into(),
                 x,
                 label: label.into(),

@@ -307,7 +307,8 @@ mod tests {
             let s = split(&q, fold, 2).unwrap();
             let f =
                 crate::planner::plan(crate::planner::PlannerKind::Greedy, &m, &s.train).unwrap();
-            let tasks = crate::evaluate::tasks_for(&f, &m, &q, 200, 7, &s.test).unwrap();
+            let tasks =
+                crate::evaluation::evaluate::tasks_for(&f, &m, &q, 200, 7, &s.test).unwrap();
             assert_eq!(tasks.len(), 200);
             let allowed: Vec<(u32, u32)> = s
                 .test

@@ -20,7 +20,7 @@ use a2uav_common::planning::geometry::Point;
 use a2uav_common::planning::vocabulary::{NextHop, Role};
 use serde::Serialize;
 
-use crate::evaluate::{NetParams, SimTask, scenario_text, simulate};
+use crate::evaluation::evaluate::{NetParams, SimTask, scenario_text, simulate};
 
 /// Relays this far apart, m.
 pub const SPACING_M: f64 = 15.0;

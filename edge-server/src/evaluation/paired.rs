@@ -17,8 +17,8 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use crate::evaluate::mean_ci95;
-use crate::sweeps::RunResult;
+use crate::evaluation::evaluate::mean_ci95;
+use crate::evaluation::sweeps::RunResult;
 
 /// Greedy − best STBA at one point of a sweep.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -130,7 +130,7 @@ pub fn to_csv(rows: &[PairedRow]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweeps::Instance;
+    use crate::evaluation::sweeps::Instance;
 
     fn run(planner: &str, seed: u64, pct: f64) -> RunResult {
         RunResult {

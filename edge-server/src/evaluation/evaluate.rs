@@ -9,7 +9,7 @@
 //! (802.11n 2.4 GHz ad hoc, r_com range, TCP along the tree, channel error
 //! ψ). The simulation reports each task's arrival at σ, and a UAV drops a
 //! task still unsent at Δ (`NetParams::drop_after_s`, set per scored Δ by
-//! [`crate::sweeps`]), as the agents' uplinks do. The metric is the paper's:
+//! [`crate::evaluation::sweeps`]), as the agents' uplinks do. The metric is the paper's:
 //! accomplished tasks (on time and correct) over all tasks the targets
 //! would produce, uncovered targets included.
 //!
@@ -92,7 +92,7 @@ const START_S: f64 = 0.5;
 /// The tasks of every covered target: `tasks` per target at the mission's
 /// frame rate, images drawn uniformly from the target's scenario among
 /// `allowed` (indices into `q.images`: the held-out fold,
-/// [`crate::holdout`]).
+/// [`crate::evaluation::holdout`]).
 pub fn tasks_for(
     f: &Formation,
     m: &Mission,

@@ -50,12 +50,12 @@ use a2uav_common::planning::qtable::QTable;
 use a2uav_common::planning::vocabulary::{NextHop, Role};
 use serde::{Deserialize, Serialize};
 
-use crate::evaluate::{
+use crate::evaluation::evaluate::{
     NetParams, SimResult, SimTask, mean_ci95, scenario_text, simulate, tasks_for,
 };
+use crate::evaluation::sweeps::{Geometry, file_sha256, ns3_sha256, place_reachable, sha256_hex};
 use crate::planner::milp::MilpOptions;
 use crate::planner::{PlannerKind, plan_with, repair};
-use crate::sweeps::{Geometry, file_sha256, ns3_sha256, place_reachable, sha256_hex};
 
 /// When the relay dies, s of simulated time.
 pub const FAIL_AT_S: f64 = 5.0;
@@ -486,9 +486,9 @@ fn compute(
     cache: &Path,
 ) -> Result<FailureRun, String> {
     let m = mission(seed, q, o);
-    let split = crate::holdout::split(
+    let split = crate::evaluation::holdout::split(
         q,
-        crate::holdout::fold_for_seed(seed, o.folds),
+        crate::evaluation::holdout::fold_for_seed(seed, o.folds),
         o.folds.max(1),
     )?;
     let f0 = plan_with(PlannerKind::Greedy, &m, &split.train, &o.milp)

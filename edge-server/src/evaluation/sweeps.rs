@@ -1,4 +1,4 @@
-//! The paper's evaluation figures as sweeps of [`crate::evaluate`] runs.
+//! The paper's evaluation figures as sweeps of [`crate::evaluation::evaluate`] runs.
 //!
 //! | sweep | varies | fixed |
 //! |---|---|---|
@@ -26,7 +26,9 @@ use a2uav_common::planning::qtable::QTable;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::evaluate::{NetParams, accomplished, mean_ci95, scenario_text, simulate, tasks_for};
+use crate::evaluation::evaluate::{
+    NetParams, accomplished, mean_ci95, scenario_text, simulate, tasks_for,
+};
 use crate::planner::{PlannerKind, milp::MilpOptions, plan_with};
 
 /// The deadlines sweep `b` scores; every other sweep scores the last.
@@ -59,7 +61,7 @@ pub struct SweepOptions {
     /// The link rate the planners assume, bytes/s (calibrated to what the
     /// simulated 802.11n chains carry; see docs/evaluation.md).
     pub link_bytes_per_s: f64,
-    /// Cross-fitting folds ([`crate::holdout`]): seed s plans with the Q
+    /// Cross-fitting folds ([`crate::evaluation::holdout`]): seed s plans with the Q
     /// table of the images outside fold s mod K and is scored on fold
     /// s mod K. 1 = plan and score on the same images (overlap).
     pub folds: usize,
@@ -377,9 +379,9 @@ pub fn run_one(
         place_reachable(&mut m, seed);
     }
     // The planner learns from the train fold; tasks come from the test fold.
-    let split = crate::holdout::split(
+    let split = crate::evaluation::holdout::split(
         q,
-        crate::holdout::fold_for_seed(seed, o.folds),
+        crate::evaluation::holdout::fold_for_seed(seed, o.folds),
         o.folds.max(1),
     )?;
     let started = Instant::now();

@@ -35,10 +35,10 @@ use std::path::{Path, PathBuf};
 use a2uav_common::planning::qtable::QTable;
 use serde::{Deserialize, Serialize};
 
-use crate::evaluate::NetParams;
+use crate::evaluation::evaluate::NetParams;
+use crate::evaluation::sweeps::{self, Geometry, Instance, RunResult, SweepOptions, sha256_hex};
 use crate::planner::PlannerKind;
 use crate::planner::milp::MilpOptions;
-use crate::sweeps::{self, Geometry, Instance, RunResult, SweepOptions, sha256_hex};
 
 /// Bumped whenever a job file's meaning changes.
 pub const JOB_SCHEMA: u32 = 1;

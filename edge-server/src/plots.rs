@@ -325,7 +325,7 @@ pub enum Metric {
 /// categorical sweep `a` and a single `point` — or, for sweep `f`,
 /// planner time.
 pub fn sweep_plot(
-    rows: &[crate::sweeps::Row],
+    rows: &[crate::evaluation::sweeps::Row],
     title: &str,
     x_desc: &str,
     stem: &Path,
@@ -360,21 +360,70 @@ pub fn sweep_plot(
         figures.truncate(1);
         figures[0].2 = title.to_string();
     }
+    // The legend has a panel of its own at the right ([`LEGEND_W`]).
+    let size = (900 + LEGEND_W, 560);
     for (metric, st, t) in figures {
         let (png, svg) = (st.with_extension("png"), st.with_extension("svg"));
-        let area = BitMapBackend::new(&png, (900, 560)).into_drawing_area();
+        let area = BitMapBackend::new(&png, size).into_drawing_area();
         draw_sweep(area, rows, &t, x_desc, metric)?;
-        let area = SVGBackend::new(&svg, (900, 560)).into_drawing_area();
+        let area = SVGBackend::new(&svg, size).into_drawing_area();
         draw_sweep(area, rows, &t, x_desc, metric)?;
         out.extend([png, svg]);
     }
     Ok(out)
 }
 
+/// Width of the legend panel beside a sweep figure, px: a legend inside
+/// the plot covered bars and bounds (sweep a's last scenarios).
+const LEGEND_W: u32 = 300;
+
+/// How a legend entry is drawn.
+#[derive(Clone, Copy)]
+enum Swatch {
+    Bar(RGBColor),
+    Line(RGBColor),
+}
+
+/// The legend in its own panel `area`, entries top to bottom.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(String, Swatch)],
+) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
+    let (x0, y0, row) = (12, 60, 24);
+    let height = row * entries.len() as i32 + 12;
+    area.draw(&Rectangle::new(
+        [(x0 - 6, y0 - 14), (LEGEND_W as i32 - 8, y0 - 14 + height)],
+        BLACK.stroke_width(1),
+    ))
+    .map_err(|e| err(&e))?;
+    for (i, (label, swatch)) in entries.iter().enumerate() {
+        let y = y0 + row * i as i32;
+        match *swatch {
+            Swatch::Bar(c) => area
+                .draw(&Rectangle::new([(x0, y - 5), (x0 + 14, y + 5)], c.filled()))
+                .map_err(|e| err(&e))?,
+            Swatch::Line(c) => area
+                .draw(&PathElement::new(
+                    vec![(x0, y), (x0 + 18, y)],
+                    c.stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?,
+        }
+        area.draw(&Text::new(
+            label.clone(),
+            (x0 + 26, y - 7),
+            ("sans-serif", 14).into_font(),
+        ))
+        .map_err(|e| err(&e))?;
+    }
+    Ok(())
+}
+
 /// Planner time on a log axis (Opt runs into its limit, the others take ms).
 fn draw_times<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
-    rows: &[crate::sweeps::Row],
+    rows: &[crate::evaluation::sweeps::Row],
     title: &str,
     x_desc: &str,
 ) -> Result<(), String> {
@@ -438,14 +487,17 @@ fn draw_times<DB: DrawingBackend>(
 
 fn draw_sweep<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
-    rows: &[crate::sweeps::Row],
+    rows: &[crate::evaluation::sweeps::Row],
     title: &str,
     x_desc: &str,
     metric: Metric,
 ) -> Result<(), String> {
     let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let value = |r: &crate::sweeps::Row| match metric {
+    let (w, _) = root.dim_in_pixel();
+    let (plot, side) = root.split_horizontally(w.saturating_sub(LEGEND_W));
+    let mut legend: Vec<(String, Swatch)> = Vec::new();
+    let value = |r: &crate::evaluation::sweeps::Row| match metric {
         Metric::AllTargets => (r.accomplished_pct, r.ci95),
         Metric::CoveredTargets => (r.covered_pct, r.covered_ci95),
     };
@@ -463,12 +515,12 @@ fn draw_sweep<DB: DrawingBackend>(
         .collect();
     cats.sort();
     cats.dedup();
-    let cat_of = |r: &crate::sweeps::Row| {
+    let cat_of = |r: &crate::evaluation::sweeps::Row| {
         cats.iter()
             .position(|c| c.0 == (r.x * 1000.0).round() as i64)
             .unwrap_or(0) as f64
     };
-    let xpos = |r: &crate::sweeps::Row| if categorical { cat_of(r) } else { r.x };
+    let xpos = |r: &crate::evaluation::sweeps::Row| if categorical { cat_of(r) } else { r.x };
     let (lo, hi) = rows
         .iter()
         .map(xpos)
@@ -482,7 +534,7 @@ fn draw_sweep<DB: DrawingBackend>(
     } else {
         0.5
     };
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&plot)
         .caption(title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
@@ -517,11 +569,11 @@ fn draw_sweep<DB: DrawingBackend>(
     let width = 0.8 / n;
     for (i, p) in planners.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
-        let pts: Vec<&crate::sweeps::Row> = rows
+        let pts: Vec<&crate::evaluation::sweeps::Row> = rows
             .iter()
             .filter(|r| r.planner == *p && value(r).0.is_finite())
             .collect();
-        let bar_x = |r: &crate::sweeps::Row| xpos(r) - 0.4 + width * (i as f64 + 0.5);
+        let bar_x = |r: &crate::evaluation::sweeps::Row| xpos(r) - 0.4 + width * (i as f64 + 0.5);
         if categorical {
             chart
                 .draw_series(pts.iter().map(|r| {
@@ -531,22 +583,16 @@ fn draw_sweep<DB: DrawingBackend>(
                         color.filled(),
                     )
                 }))
-                .map_err(|e| err(&e))?
-                .label(p.to_string())
-                .legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 4), (x + 12, y + 4)], color.filled())
-                });
+                .map_err(|e| err(&e))?;
+            legend.push((p.to_string(), Swatch::Bar(color)));
         } else {
             chart
                 .draw_series(LineSeries::new(
                     pts.iter().map(|r| (r.x, value(r).0)),
                     color.stroke_width(2),
                 ))
-                .map_err(|e| err(&e))?
-                .label(p.to_string())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-                });
+                .map_err(|e| err(&e))?;
+            legend.push((p.to_string(), Swatch::Line(color)));
         }
         chart
             .draw_series(pts.iter().map(|r| {
@@ -587,17 +633,68 @@ fn draw_sweep<DB: DrawingBackend>(
         };
         chart
             .draw_series(pts.iter().copied().map(dashed))
-            .map_err(|e| err(&e))?
-            .label("upper bound (uncompressed, no latency)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(2)));
+            .map_err(|e| err(&e))?;
+        legend.push((
+            "upper bound (uncompressed, no latency)".to_string(),
+            Swatch::Line(BLACK),
+        ));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|e| err(&e))?;
+    draw_legend(&side, &legend)?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evaluation::sweeps::Row;
+
+    fn row(label: &str, x: f64, planner: &str, pct: f64) -> Row {
+        Row {
+            sweep: "a".into(),
+            x,
+            label: label.into(),
+            planner: planner.into(),
+            delta_s: 0.1,
+            psi: 0.0,
+            uavs: 20,
+            targets: 4,
+            seeds: 4,
+            accomplished_pct: pct / 2.0,
+            ci95: 5.0,
+            covered_pct: pct,
+            covered_ci95: 8.0,
+            covered_seeds: 4,
+            upper_bound_pct: 97.0,
+            plan_ms: 1.0,
+        }
+    }
+
+    /// Both metrics' figures, with the legend in a panel beside the plot
+    /// (a legend inside it covered the bars and bounds near 100 %).
+    #[test]
+    fn a_sweep_figure_has_its_legend_beside_the_plot() {
+        let dir = std::env::temp_dir().join(format!("a2uav-plots-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut rows = Vec::new();
+        for (i, s) in ["maritime-wide", "wildlife-wide"].iter().enumerate() {
+            for (p, v) in [("greedy", 95.0), ("stba-m", 90.0)] {
+                rows.push(row(s, i as f64, p, v));
+            }
+        }
+        let out = sweep_plot(&rows, "sweep a", "scenario", &dir.join("a")).unwrap();
+        let names: Vec<String> = out
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["a.png", "a.svg", "a-covered.png", "a-covered.svg"]);
+        let png = image::open(dir.join("a-covered.png")).unwrap();
+        assert_eq!((png.width(), png.height()), (900 + LEGEND_W, 560));
+        // Every entry is in the legend.
+        let svg = std::fs::read_to_string(dir.join("a-covered.svg")).unwrap();
+        for label in ["greedy", "stba-m", "upper bound (uncompressed, no latency)"] {
+            assert!(svg.contains(label), "{label} missing from the legend");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

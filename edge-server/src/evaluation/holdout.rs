@@ -400,4 +400,38 @@ mod tests {
             "{e}"
         );
     }
+
+    /// The shipped widened pools (config/scenarios-widened.toml) give each
+    /// of two folds at least 25 images of the shared 800-image sample to
+    /// learn from and 25 others to score on (wildlife-wide's mammals alone
+    /// gave one fold 23; its wild birds lift it to 33).
+    #[test]
+    fn every_fold_of_the_widened_pools_holds_25_sample_images() {
+        use a2uav_common::planning::labels::wnid_of_file_name;
+        use a2uav_common::planning::scenario::Scenarios;
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let wide: Scenarios =
+            a2uav_common::config::load_toml(&root.join("config/scenarios-widened.toml")).unwrap();
+        let dataset = std::env::var_os("A2UAV_DATASETS")
+            .map_or_else(|| root.join("../shared/datasets"), std::path::PathBuf::from)
+            .join("imagenet-sample");
+        let files: Vec<String> = std::fs::read_dir(&dataset)
+            .unwrap_or_else(|e| panic!("{}: {e}", dataset.display()))
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        for sc in &wide.scenarios {
+            let classes = wide.classes(&sc.name).unwrap().unwrap();
+            let mut per_fold = [0usize; 2];
+            for f in &files {
+                if wnid_of_file_name(f).is_some_and(|id| classes.iter().any(|c| c == id)) {
+                    per_fold[fold_of(f, 2)] += 1;
+                }
+            }
+            assert!(
+                per_fold.iter().all(|&n| n >= 25),
+                "{}: {per_fold:?} images per fold",
+                sc.name
+            );
+        }
+    }
 }

@@ -1,8 +1,9 @@
 //! Edge throughput in tasks/s: the full `serve` path (TCP, decode,
 //! preprocess, batched ONNX Runtime, accounting) against a bare ort loop on
 //! the same model and images (preprocessed once, `session.run` only), for
-//! the sample photos as they are (≈ 500×375) and scaled to 640×480 and
-//! 1920×1080 frames; then the CPU time per task of each stage on one
+//! the sample photos as they are (≈ 500×375), scaled to 640×480 and
+//! 1920×1080 frames, and 1920×1080 frames as an agent with
+//! `encode_shorter_side = 384` sends them (scaled at the UAV); then the CPU time per task of each stage on one
 //! thread, for the previous preprocessing (full decode, `image` triangle
 //! resize) and the current one (scaled DCT decode, SIMD crop-resize).
 //!
@@ -48,8 +49,13 @@ fn sample() -> Vec<PathBuf> {
 }
 
 /// Those images re-encoded at level 10 (what a UAV would send), at their
-/// own size or scaled to `size` (a camera frame).
-fn jpegs(size: Option<(u32, u32)>) -> Vec<Vec<u8>> {
+/// own size or scaled to `size` (a camera frame), by the agent's encoder,
+/// which scales them down to `shorter_side` first when given.
+fn jpegs(size: Option<(u32, u32)>, shorter_side: Option<u32>) -> Vec<Vec<u8>> {
+    let mut enc = a2uav_agent::encoder::JpegEncoder::new()
+        .expect("encoder")
+        .with_shorter_side(shorter_side);
+    let level = CompressionLevel::new(10).expect("level");
     sample()
         .iter()
         .map(|p| {
@@ -57,9 +63,7 @@ fn jpegs(size: Option<(u32, u32)>) -> Vec<Vec<u8>> {
             if let Some((w, h)) = size {
                 img = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
             }
-            turbojpeg::compress_image(&img, 91, turbojpeg::Subsamp::Sub2x2)
-                .expect("encode")
-                .to_vec()
+            enc.encode(&img, level).expect("encode")
         })
         .collect()
 }
@@ -250,9 +254,13 @@ fn stages(label: &str, jpegs: &[Vec<u8>]) {
 fn main() {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let sets = [
-        ("sample photos (≈ 500×375)", jpegs(None)),
-        ("640×480", jpegs(Some((640, 480)))),
-        ("1920×1080", jpegs(Some((1920, 1080)))),
+        ("sample photos (≈ 500×375)", jpegs(None, None)),
+        ("640×480", jpegs(Some((640, 480)), None)),
+        ("1920×1080", jpegs(Some((1920, 1080)), None)),
+        (
+            "1920×1080, scaled at the UAV to 683×384",
+            jpegs(Some((1920, 1080)), Some(384)),
+        ),
     ];
     println!("EfficientNet-Lite0, {N} ImageNet images at level 10 per frame size, {cores} cores");
     println!();

@@ -69,6 +69,13 @@ pub struct AgentSettings {
     /// Relay listener address, overriding the fleet file's `data_addr`.
     #[arg(long)]
     pub listen: Option<String>,
+    /// Scale frames whose shorter side is longer than PX down to it (aspect
+    /// kept) before JPEG encoding; off unless set. For cameras larger than
+    /// the edge's model needs: 384 suits a 224-px model (the edge decodes
+    /// with 1.5× margin over its 256-px resize). docs/benchmarks.md has the
+    /// edge's throughput with and without it.
+    #[arg(long, value_name = "PX")]
+    pub encode_shorter_side: Option<u32>,
     /// Test-pattern frame size `[width, height]` (default 640x480).
     #[arg(skip)]
     pub pattern_size: Option<[u32; 2]>,
@@ -159,6 +166,14 @@ impl Validate for AgentSettings {
                     .map_err(|m| FieldError::new(field, m))?;
             }
         }
+        if let Some(px) = self.encode_shorter_side {
+            if !(16..=8192).contains(&px) {
+                return Err(FieldError::new(
+                    "encode_shorter_side",
+                    format!("expected a shorter side in 16..=8192 px, got {px}"),
+                ));
+            }
+        }
         if let Some([w, h]) = self.pattern_size {
             if w == 0 || h == 0 || w > 8192 || h > 8192 {
                 return Err(FieldError::new(
@@ -211,6 +226,7 @@ impl AgentSettings {
             upstream: self.upstream.or(file.upstream),
             listen: self.listen.or(file.listen),
             pattern_size: self.pattern_size.or(file.pattern_size),
+            encode_shorter_side: self.encode_shorter_side.or(file.encode_shorter_side),
             mavlink: self.mavlink.or(file.mavlink),
             autopilot: self.autopilot.or(file.autopilot),
             speed: self.speed.or(file.speed),
@@ -246,6 +262,8 @@ pub struct AgentConfig {
     pub listen: String,
     pub source: SourceSpec,
     pub fps: f64,
+    /// Frames are scaled down to this shorter side before encoding.
+    pub encode_shorter_side: Option<u32>,
     pub tasks: Option<u64>,
     pub seed: u64,
     pub queue: usize,
@@ -376,6 +394,7 @@ impl AgentConfig {
             upstream,
             source,
             fps: s.fps.unwrap_or(24.0),
+            encode_shorter_side: s.encode_shorter_side,
             tasks: s.tasks,
             seed: s.seed.unwrap_or(u64::from(id)),
             queue: s.queue.unwrap_or(64),
@@ -480,6 +499,23 @@ mod tests {
             ..AgentSettings::default()
         };
         assert_eq!(s.validate().unwrap_err().field, "fps");
+        for px in [0, 15, 8193] {
+            let s = AgentSettings {
+                encode_shorter_side: Some(px),
+                ..AgentSettings::default()
+            };
+            let e = s.validate().unwrap_err();
+            assert_eq!(e.field, "encode_shorter_side");
+            assert_eq!(
+                e.message,
+                format!("expected a shorter side in 16..=8192 px, got {px}")
+            );
+        }
+        let ok = AgentSettings {
+            encode_shorter_side: Some(384),
+            ..AgentSettings::default()
+        };
+        assert!(ok.validate().is_ok());
         for v in [0.0, -5.0, f64::NAN] {
             let s = AgentSettings {
                 battery_j: Some(v),

@@ -25,6 +25,9 @@ use crate::uplink::QueuedTask;
 pub struct GeneratorConfig {
     pub uav_id: u32,
     pub fps: f64,
+    /// Scale frames down to this shorter side before encoding
+    /// ([`JpegEncoder::with_shorter_side`]).
+    pub encode_shorter_side: Option<u32>,
     /// Stop after this many tasks (`None` = until shutdown).
     pub tasks: Option<u64>,
 }
@@ -52,7 +55,7 @@ pub fn run(
     stats: &StatsHandle,
 ) -> u64 {
     let mut encoder = match JpegEncoder::new() {
-        Ok(e) => e,
+        Ok(e) => e.with_shorter_side(cfg.encode_shorter_side),
         Err(e) => {
             warn!(error = %e, "cannot start the JPEG encoder; generating nothing");
             return 0;

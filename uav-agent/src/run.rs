@@ -284,6 +284,7 @@ pub async fn run(
         let gcfg = GeneratorConfig {
             uav_id: cfg.entry.id,
             fps: cfg.fps,
+            encode_shorter_side: cfg.encode_shorter_side,
             tasks: cfg.tasks,
         };
         let (tx, stop, st, cfg) = (tx.clone(), stop_gen.clone(), stats.clone(), cfg.clone());

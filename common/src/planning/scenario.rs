@@ -109,7 +109,7 @@ mod tests {
 
     /// The widened pools (config/scenarios-widened.toml) keep every class of
     /// their paper scenario and hold at least 40 images of the shared
-    /// 800-image sample (how those split into folds, 23–64 per fold, is
+    /// 800-image sample (how those split into folds, 25–64 per fold, is
     /// printed by `evaluate` and kept in docs/figures/eval-wide/a-folds.json).
     #[test]
     fn widened_scenarios_contain_the_papers_and_hold_40_images_of_the_sample() {

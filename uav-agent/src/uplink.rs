@@ -164,10 +164,30 @@ impl Flush {
         }
     }
 
-    /// Notes a stop raised meanwhile, without waiting.
+    /// Notes a stop raised meanwhile (or its sender gone), without waiting.
     pub(crate) fn poll(&mut self) {
-        if self.deadline.is_none() && *self.stop.borrow() {
+        if self.deadline.is_none() && (*self.stop.borrow() || self.stop.has_changed().is_err()) {
             self.begin();
+        }
+    }
+
+    /// Runs `fut` for at most `limit`, and never past the flush time,
+    /// noticing a stop raised meanwhile (which starts the flush time);
+    /// `None` when the time ran out.
+    pub(crate) async fn bounded<F: std::future::Future>(
+        &mut self,
+        limit: Duration,
+        fut: F,
+    ) -> Option<F::Output> {
+        let give_up = Instant::now() + limit;
+        tokio::pin!(fut);
+        loop {
+            let (stopping, until) = (self.stopping(), give_up.min(self.deadline()));
+            tokio::select! {
+                r = &mut fut => return Some(r),
+                () = self.raised(), if !stopping => {}
+                () = sleep_until(until) => return None,
+            }
         }
     }
 
@@ -272,24 +292,24 @@ pub async fn run(
             }
             if conn.is_none() {
                 // A connect attempt ends with the flush time too.
-                let left = flush.deadline().saturating_duration_since(Instant::now());
-                if left.is_zero() {
+                let attempt = flush
+                    .bounded(
+                        Duration::from_secs(2),
+                        connect(&target, hop, cfg.tls.as_ref()),
+                    )
+                    .await;
+                if Instant::now() >= flush.deadline() {
                     stats.drop_task(DropReason::Shutdown, Some(task.origin));
                     break 'tasks;
                 }
-                match timeout(
-                    Duration::from_secs(2).min(left),
-                    connect(&target, hop, cfg.tls.as_ref()),
-                )
-                .await
-                {
-                    Ok(Ok((s, fd))) => {
+                match attempt {
+                    Some(Ok((s, fd))) => {
                         info!(upstream = %target, tls = cfg.tls.is_some(), "connected to next hop");
                         backoff.reset();
                         conn = Some(s);
                         conn_fd = Some(fd);
                     }
-                    Ok(Err(e)) => {
+                    Some(Err(e)) => {
                         let d = backoff.next_delay();
                         if e.kind() == std::io::ErrorKind::ConnectionRefused {
                             debug!(upstream = %target, error = %e, retry_in = ?d, "next hop unreachable");
@@ -305,7 +325,7 @@ pub async fn run(
                             .await;
                         continue;
                     }
-                    Err(_) => {
+                    None => {
                         debug!(upstream = %target, "connect timed out");
                         // A link that drops packets rather than refusing:
                         // the same intake and expiry before the next try.
@@ -386,8 +406,10 @@ pub async fn run(
     for t in policy.drain() {
         stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
+    // After close, `recv` still yields what a sender had room for, until
+    // `None`: every task that entered the channel is counted.
     rx.close();
-    while let Ok(t) = rx.try_recv() {
+    while let Some(t) = rx.recv().await {
         stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
     publish(&stats, &mut policy);

@@ -209,24 +209,21 @@ pub async fn run(
         }
         if conn.is_none() {
             let name = Identity::from(target.hop).dns_name();
-            let connected = match resolve(&target.addr).await {
-                Some(a) => match endpoint.connect(a, &name) {
-                    // A handshake ends with the flush time too.
-                    Ok(c) => timeout(
-                        Duration::from_secs(3)
-                            .min(flush.deadline().saturating_duration_since(Instant::now())),
-                        c,
-                    )
-                    .await
-                    .ok()
-                    .and_then(Result::ok),
+            // The lookup and the handshake end with the flush time too.
+            let attempt = async {
+                let a = resolve(&target.addr).await?;
+                match endpoint.connect(a, &name) {
+                    Ok(c) => c.await.ok(),
                     Err(e) => {
                         warn!(upstream = %target.addr, error = %e, "cannot start a QUIC connection");
                         None
                     }
-                },
-                None => None,
+                }
             };
+            let connected = flush
+                .bounded(Duration::from_secs(3), attempt)
+                .await
+                .flatten();
             match connected {
                 Some(c) => {
                     info!(upstream = %target.addr, peer = %name, "QUIC connected to next hop");
@@ -277,7 +274,7 @@ pub async fn run(
         stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
     rx.close();
-    while let Ok(t) = rx.try_recv() {
+    while let Some(t) = rx.recv().await {
         stats.drop_task(DropReason::Shutdown, Some(t.origin));
     }
     publish(&stats, &mut policy);

@@ -194,11 +194,9 @@ async fn a_stop_ends_the_uplink_while_no_next_hop_answers() {
     let _ = std::fs::remove_dir_all(&dir);
     certs::init(&dir, 1).unwrap();
     certs::issue(&dir, Identity::Uav(2), 1).unwrap();
-    // A UDP port nothing reads: every handshake times out.
-    let addr = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    // A UDP port held open and never read: every handshake times out.
+    let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = silent.local_addr().unwrap();
     let (tx, rx) = mpsc::channel(4);
     let (stop_tx, stop_rx) = watch::channel(false);
     let (_up_tx, up_rx) = watch::channel(Upstream {
@@ -238,7 +236,10 @@ async fn a_stop_ends_the_uplink_while_no_next_hop_answers() {
     .await
     .unwrap_or_else(|_| panic!("the queue never filled: {:?}", stats.snapshot()));
     let _ = stop_tx.send(true);
-    tokio::time::timeout(Duration::from_secs(20), up)
+    // Within the flush time (200 ms) and what it takes to give up the
+    // handshake under way; less than one capped backoff (5 s), so a stop
+    // seen only after a backoff or a whole handshake fails here.
+    tokio::time::timeout(Duration::from_secs(4), up)
         .await
         .unwrap_or_else(|_| panic!("the uplink ignored the stop: {:?}", stats.snapshot()))
         .unwrap();
@@ -250,5 +251,6 @@ async fn a_stop_ends_the_uplink_while_no_next_hop_answers() {
         taken,
         "every task taken ended as dropped for shutdown: {st:?}"
     );
+    drop(silent);
     let _ = std::fs::remove_dir_all(&dir);
 }

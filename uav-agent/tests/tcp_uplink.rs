@@ -130,8 +130,9 @@ async fn a_stop_ends_the_uplink_while_the_next_hop_refuses() {
     .await
     .unwrap_or_else(|_| panic!("the queue never filled: {:?}", stats.snapshot()));
     let _ = stop_tx.send(true);
-    // The bound turns a hang into a failure (the flush time is 200 ms).
-    tokio::time::timeout(Duration::from_secs(20), up)
+    // Within the flush time (200 ms) and a refused connect; less than one
+    // capped backoff (5 s), so a stop seen only after a backoff fails here.
+    tokio::time::timeout(Duration::from_secs(4), up)
         .await
         .unwrap_or_else(|_| panic!("the uplink ignored the stop: {:?}", stats.snapshot()))
         .unwrap();

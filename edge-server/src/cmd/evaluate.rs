@@ -92,6 +92,11 @@ pub(crate) struct EvalArgs {
     /// statistics into --out, as a local sweep).
     #[arg(long, value_name = "DIR")]
     pub(crate) collect: Option<PathBuf>,
+    /// Redraw --sweep's figures from OUT/SWEEP.csv, simulating nothing
+    /// (the run cache is keyed on the program, so a new build would
+    /// simulate everything again to redraw a figure).
+    #[arg(long, conflicts_with_all = ["write_jobs", "job", "collect"])]
+    pub(crate) replot: bool,
 }
 
 impl EvalArgs {
@@ -170,6 +175,19 @@ pub(crate) fn chain_command(a: &EvalArgs) -> anyhow::Result<()> {
 pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
     use a2uav_edge::evaluation::sweeps::{SweepOptions, run_sweep};
     use a2uav_edge::planner::PlannerKind;
+    if a.replot {
+        let csv = a.out.join(format!("{}.csv", a.sweep));
+        let text = std::fs::read_to_string(&csv).with_context(|| {
+            format!(
+                "{}: no CSV of sweep {} to redraw; run the sweep first",
+                csv.display(),
+                a.sweep
+            )
+        })?;
+        let rows = a2uav_edge::evaluation::sweeps::from_csv(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", csv.display()))?;
+        return figures(&a.out, &a.sweep, &rows);
+    }
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(t)
@@ -330,18 +348,13 @@ pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
     publish(&a.out, &a.sweep, &results, &errors)
 }
 
-/// A sweep's CSV, figures, table and paired statistics, from its runs.
-fn publish(
+/// A sweep's figures from its rows, titled per sweep; the x axis states
+/// the image pools the tasks were scored on (`SWEEP-folds.json`).
+fn figures(
     out: &std::path::Path,
     sweep: &str,
-    results: &[a2uav_edge::evaluation::sweeps::RunResult],
-    errors: &[String],
+    rows: &[a2uav_edge::evaluation::sweeps::Row],
 ) -> anyhow::Result<()> {
-    use a2uav_edge::evaluation::sweeps::{aggregate, to_csv};
-    let rows = aggregate(results);
-    let csv = out.join(format!("{sweep}.csv"));
-    std::fs::write(&csv, to_csv(&rows)).with_context(|| format!("{}", csv.display()))?;
-    println!("wrote {}", csv.display());
     let (title, x) = match sweep {
         "a" => ("Accomplished tasks per scenario (Δ = 0.1 s)", "scenario"),
         "b" => ("Urban: accomplished tasks vs deadline", "Δ (s)"),
@@ -364,12 +377,28 @@ fn publish(
         _ => x.to_string(),
     };
     if !rows.is_empty() {
-        for p in a2uav_edge::plots::sweep_plot(&rows, title, &x, &out.join(sweep))
+        for p in a2uav_edge::plots::sweep_plot(rows, title, &x, &out.join(sweep))
             .map_err(anyhow::Error::msg)?
         {
             println!("wrote {}", p.display());
         }
     }
+    Ok(())
+}
+
+/// A sweep's CSV, figures, table and paired statistics, from its runs.
+fn publish(
+    out: &std::path::Path,
+    sweep: &str,
+    results: &[a2uav_edge::evaluation::sweeps::RunResult],
+    errors: &[String],
+) -> anyhow::Result<()> {
+    use a2uav_edge::evaluation::sweeps::{aggregate, to_csv};
+    let rows = aggregate(results);
+    let csv = out.join(format!("{sweep}.csv"));
+    std::fs::write(&csv, to_csv(&rows)).with_context(|| format!("{}", csv.display()))?;
+    println!("wrote {}", csv.display());
+    figures(out, sweep, &rows)?;
     println!(
         "{:<14} {:<18} {:>7} {:>10} {:>7} {:>12} {:>7} {:>6} {:>10}",
         "planner", "x", "Δ (s)", "all %", "± 95%", "covered %", "± 95%", "bound", "plan ms"

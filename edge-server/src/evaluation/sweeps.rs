@@ -639,9 +639,115 @@ pub fn to_csv(rows: &[Row]) -> String {
     s
 }
 
+/// Rows back from [`to_csv`]'s text (`evaluate --replot`); an error names
+/// the line and the field.
+pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
+    const HEAD: &str = "sweep,x,label,planner,delta_s,psi,uavs,targets,seeds,accomplished_pct,ci95,plan_ms,covered_pct,covered_ci95,covered_seeds,upper_bound_pct";
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some(HEAD) {
+        return Err(format!("line 1: expected the header {HEAD:?}"));
+    }
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let n = i + 2;
+        // The label is the one quoted field; labels hold no quotes.
+        let (head, rest) = line
+            .split_once(",\"")
+            .ok_or_else(|| format!("line {n}: expected a quoted label"))?;
+        let (label, tail) = rest
+            .split_once("\",")
+            .ok_or_else(|| format!("line {n}: the label's quote is not closed"))?;
+        let head: Vec<&str> = head.split(',').collect();
+        let tail: Vec<&str> = tail.split(',').collect();
+        if head.len() != 2 || tail.len() != 13 {
+            return Err(format!("line {n}: expected 16 fields"));
+        }
+        let f = |name: &str, v: &str| -> Result<f64, String> {
+            v.parse::<f64>()
+                .map_err(|_| format!("line {n}: field `{name}`: expected a number, got {v:?}"))
+        };
+        let u = |name: &str, v: &str| -> Result<usize, String> {
+            v.parse::<usize>()
+                .map_err(|_| format!("line {n}: field `{name}`: expected a count, got {v:?}"))
+        };
+        rows.push(Row {
+            sweep: head[0].to_string(),
+            x: f("x", head[1])?,
+            label: label.to_string(),
+            planner: tail[0].to_string(),
+            delta_s: f("delta_s", tail[1])?,
+            psi: f("psi", tail[2])?,
+            uavs: u("uavs", tail[3])?,
+            targets: u("targets", tail[4])?,
+            seeds: u("seeds", tail[5])?,
+            accomplished_pct: f("accomplished_pct", tail[6])?,
+            ci95: f("ci95", tail[7])?,
+            plan_ms: f("plan_ms", tail[8])?,
+            covered_pct: f("covered_pct", tail[9])?,
+            covered_ci95: f("covered_ci95", tail[10])?,
+            covered_seeds: u("covered_seeds", tail[11])?,
+            upper_bound_pct: f("upper_bound_pct", tail[12])?,
+        });
+    }
+    Ok(rows)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `--replot` reads back what the sweep wrote, to the CSV's precision,
+    /// and names the line and field of a bad value.
+    #[test]
+    fn rows_survive_the_csv_and_bad_lines_are_named() {
+        let row = Row {
+            sweep: "a".into(),
+            x: 2.0,
+            label: "search-and-rescue-wide".into(),
+            planner: "greedy".into(),
+            delta_s: 0.1,
+            psi: 0.05,
+            uavs: 20,
+            targets: 4,
+            seeds: 12,
+            accomplished_pct: 35.4321,
+            ci95: 16.0,
+            covered_pct: 76.0,
+            covered_ci95: 9.9,
+            covered_seeds: 11,
+            upper_bound_pct: 96.7,
+            plan_ms: 0.25,
+        };
+        let text = to_csv(std::slice::from_ref(&row));
+        let back = from_csv(&text).unwrap();
+        assert_eq!(back.len(), 1);
+        let b = &back[0];
+        assert_eq!(
+            (b.sweep.as_str(), b.label.as_str(), b.planner.as_str()),
+            ("a", "search-and-rescue-wide", "greedy")
+        );
+        assert_eq!((b.x, b.delta_s, b.psi), (2.0, 0.1, 0.05));
+        assert_eq!(
+            (b.uavs, b.targets, b.seeds, b.covered_seeds),
+            (20, 4, 12, 11)
+        );
+        assert_eq!(
+            (b.accomplished_pct, b.covered_pct, b.upper_bound_pct),
+            (35.432, 76.0, 96.7)
+        );
+        let bad = text.replace(",20,4,12,", ",20,four,12,");
+        assert_eq!(
+            from_csv(&bad).unwrap_err(),
+            "line 2: field `targets`: expected a count, got \"four\""
+        );
+        assert!(
+            from_csv("planner,x\n")
+                .unwrap_err()
+                .starts_with("line 1: expected the header")
+        );
+        let short = text.replace(",11,96.700", "");
+        assert_eq!(from_csv(&short).unwrap_err(), "line 2: expected 16 fields");
+    }
 
     fn opts() -> SweepOptions {
         SweepOptions {

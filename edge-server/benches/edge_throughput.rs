@@ -3,7 +3,7 @@
 //! the same model and images (preprocessed once, `session.run` only), for
 //! the sample photos as they are (≈ 500×375), scaled to 640×480 and
 //! 1920×1080 frames, and 1920×1080 frames as an agent with
-//! `encode_shorter_side = 384` sends them (scaled at the UAV); then the CPU time per task of each stage on one
+//! `encode_shorter_side = 384` or `512` sends them (scaled at the UAV); then the CPU time per task of each stage on one
 //! thread, for the previous preprocessing (full decode, `image` triangle
 //! resize) and the current one (scaled DCT decode, SIMD crop-resize).
 //!
@@ -260,6 +260,10 @@ fn main() {
         (
             "1920×1080, scaled at the UAV to 683×384",
             jpegs(Some((1920, 1080)), Some(384)),
+        ),
+        (
+            "1920×1080, scaled at the UAV to 910×512",
+            jpegs(Some((1920, 1080)), Some(512)),
         ),
     ];
     println!("EfficientNet-Lite0, {N} ImageNet images at level 10 per frame size, {cores} cores");

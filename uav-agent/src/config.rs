@@ -71,8 +71,8 @@ pub struct AgentSettings {
     pub listen: Option<String>,
     /// Scale frames whose shorter side is longer than PX down to it (aspect
     /// kept) before JPEG encoding; off unless set. For cameras larger than
-    /// the edge's model needs: 512 suits a 224-px model (measured on
-    /// 1920×1080 frames: 512 costs 2 of 256 images' top-1, 384 costs 5).
+    /// the edge's model needs: 384–512 suit a 224-px model (on 1920×1080
+    /// frames, 384 lost 5 of 256 images' top-1 and 512 lost 2).
     /// docs/benchmarks.md has the edge's throughput with and without it.
     #[arg(long, value_name = "PX")]
     pub encode_shorter_side: Option<u32>,

@@ -6,7 +6,7 @@
 //!
 //! - [`evaluate`]: one instance simulated in ns-3 (`deploy/ns3/a2uav-scenario`),
 //!   with the agents' drop rule, scored by the paper's metric.
-//! - [`sweeps`]: the figures' sweeps (a–d), every planner on the same seeds,
+//! - [`sweeps`]: the figures' sweeps (a–f and one point), every planner on the same seeds,
 //!   cached under a hash of every input.
 //! - [`sweep_jobs`]: a sweep as job files for GNU parallel or Slurm, and their collection.
 //! - [`failure_sweep`]: sweep g, a relay fails: no repair, local repair, full re-plan.

@@ -13,8 +13,9 @@
 //! Runs go in parallel on every core (each ns-3 process is
 //! single-threaded); each run's result is cached as JSON under
 //! `OUT/cache/`, named by a hash of every input that can change it (see
-//! `CacheInputs`), so an interrupted sweep resumes, a re-plot is free, and a
-//! changed Q table, option, ns-3 program or build never serves stale numbers.
+//! `CacheInputs`), so an interrupted sweep resumes, and a changed Q table,
+//! option, ns-3 program or build never serves stale numbers (figures are
+//! redrawn from the CSV with `evaluate --replot`, [`from_csv`]).
 //! Opt runs only on instances with at most `opt_max_uavs` UAVs, under its
 //! time limit.
 

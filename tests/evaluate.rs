@@ -528,3 +528,44 @@ fn an_imagenetv2_layout_is_flattened_and_analyzed() {
     let images = |s: &str| table["scenarios"][s]["levels"][0]["images"].as_u64();
     assert_eq!((images("maritime"), images("all")), (Some(2), Some(3)));
 }
+
+/// `--replot` redraws a sweep's figures from its CSV without simulating,
+/// and refuses what it cannot redraw: a missing CSV, sweep g's table.
+#[test]
+fn replot_redraws_from_the_csv_and_refuses_what_it_cannot() {
+    let dir = TempDir::new("eval-replot");
+    let out = dir.path("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let o = out.to_str().unwrap();
+    let missing = run(&["evaluate", "--sweep", "a", "--replot", "--out", o]);
+    assert!(!missing.status.success());
+    let err = String::from_utf8_lossy(&missing.stderr);
+    assert!(
+        err.contains("a.csv: no CSV of sweep a to redraw; run the sweep first"),
+        "{err}"
+    );
+    let g = run(&["evaluate", "--sweep", "g", "--replot", "--out", o]);
+    assert!(!g.status.success());
+    let err = String::from_utf8_lossy(&g.stderr);
+    assert!(
+        err.contains("sweep g draws its figure from its runs"),
+        "{err}"
+    );
+    std::fs::write(
+        out.join("a.csv"),
+        "sweep,x,label,planner,delta_s,psi,uavs,targets,seeds,accomplished_pct,ci95,plan_ms,covered_pct,covered_ci95,covered_seeds,upper_bound_pct\n\
+         a,0,\"maritime\",greedy,0.1,0,20,4,2,30.000,5.000,0.100,60.000,8.000,2,90.000\n\
+         a,0,\"maritime\",stba-m,0.1,0,20,4,2,20.000,4.000,0.100,50.000,7.000,2,90.000\n",
+    )
+    .unwrap();
+    let ok = run(&["evaluate", "--sweep", "a", "--replot", "--out", o]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    for f in ["a.png", "a.svg", "a-covered.png", "a-covered.svg"] {
+        assert!(out.join(f).exists(), "{f} not drawn");
+    }
+    assert!(!out.join("cache").exists(), "nothing was simulated");
+}

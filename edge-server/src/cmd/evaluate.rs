@@ -176,6 +176,11 @@ pub(crate) fn evaluate_command(a: EvalArgs) -> anyhow::Result<()> {
     use a2uav_edge::evaluation::sweeps::{SweepOptions, run_sweep};
     use a2uav_edge::planner::PlannerKind;
     if a.replot {
+        anyhow::ensure!(
+            !matches!(a.sweep.as_str(), "g" | "chain"),
+            "--replot redraws sweeps a-f and point from their CSV; sweep {} draws its figure from its runs (run it again)",
+            a.sweep
+        );
         let csv = a.out.join(format!("{}.csv", a.sweep));
         let text = std::fs::read_to_string(&csv).with_context(|| {
             format!(

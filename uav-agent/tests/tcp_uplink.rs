@@ -115,33 +115,5 @@ async fn a_stop_ends_the_uplink_while_the_next_hop_refuses() {
     let up = tokio::spawn(uplink::run(cfg, up_rx, rx, stop_rx, stats.clone()));
     // A producer that never lets up (a relay's children); it ends when the
     // uplink closes its queue.
-    let producer = tokio::spawn(async move {
-        let mut taken = 0u64;
-        while tx.send(common::task(taken, 1000)).await.is_ok() {
-            taken += 1;
-        }
-        taken
-    });
-    // The uplink is in its reconnect backoff with a full queue.
-    tokio::time::timeout(
-        Duration::from_secs(30),
-        stats.wait_for(|s| s.link.queued >= 3),
-    )
-    .await
-    .unwrap_or_else(|_| panic!("the queue never filled: {:?}", stats.snapshot()));
-    let _ = stop_tx.send(true);
-    // Within the flush time (200 ms) and a refused connect; less than one
-    // capped backoff (5 s), so a stop seen only after a backoff fails here.
-    tokio::time::timeout(Duration::from_secs(4), up)
-        .await
-        .unwrap_or_else(|_| panic!("the uplink ignored the stop: {:?}", stats.snapshot()))
-        .unwrap();
-    let taken = producer.await.unwrap();
-    let st = stats.snapshot();
-    assert_eq!(st.sent, 0, "{st:?}");
-    assert_eq!(
-        st.dropped.get(&DropReason::Shutdown).copied().unwrap_or(0),
-        taken,
-        "every task taken ended as dropped for shutdown: {st:?}"
-    );
+    common::stop_while_the_hop_is_down(up, tx, stop_tx, &stats).await;
 }

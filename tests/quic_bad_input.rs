@@ -84,7 +84,8 @@ async fn send(conn: &quinn::Connection, bytes: &[u8]) -> Sent {
 }
 
 async fn connect(certs: &Path, me: u32, edge: SocketAddr) -> Result<quinn::Connection, String> {
-    let tls = FleetTls::load(certs, Identity::Uav(me)).map_err(|e| e.to_string())?;
+    // A certificate that cannot be loaded is the test's fault, not a refusal.
+    let tls = FleetTls::load(certs, Identity::Uav(me)).expect("the client's certificate loads");
     let mut ep = quinn::Endpoint::client("127.0.0.1:0".parse().unwrap()).unwrap();
     ep.set_default_client_config(tls.client_config().unwrap());
     let conn = ep
@@ -96,7 +97,10 @@ async fn connect(certs: &Path, me: u32, edge: SocketAddr) -> Result<quinn::Conne
     // done: a refused client sees its first stream fail.
     match send(&conn, &frame(me, 0, 10)).await {
         Sent::Accepted => Ok(conn),
-        other => Err(format!("{other:?}")),
+        other => Err(format!(
+            "{other:?}, the connection's close reason: {:?}",
+            conn.close_reason()
+        )),
     }
 }
 
@@ -129,14 +133,21 @@ fn bad_quic_peers_and_streams_are_refused_and_good_ones_pass() {
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         // Expired and foreign-CA certificates: refused at the handshake.
-        assert!(
-            connect(&certs_dir, 4, addr).await.is_err(),
-            "expired certificate"
-        );
-        assert!(
-            connect(&rogue, 3, addr).await.is_err(),
-            "certificate of another CA"
-        );
+        // The edge's rustls closes with the TLS alert and names the reason:
+        // certificate_expired (crypto 0x2d) and decrypt_error (0x33).
+        for (certs, uav, what, reason) in [
+            (&certs_dir, 4, "expired certificate", "certificate expired"),
+            (&rogue, 3, "certificate of another CA", "BadSignature"),
+        ] {
+            let e = connect(certs, uav, addr)
+                .await
+                .err()
+                .unwrap_or_else(|| panic!("{what}: accepted"));
+            assert!(
+                e.contains("invalid peer certificate") && e.contains(reason),
+                "{what}: not refused for {reason:?}: {e}"
+            );
+        }
 
         let conn = connect(&certs_dir, 3, addr).await.expect("valid UAV 3");
         // A stream that ends mid-frame: its bytes all arrive (nothing for the

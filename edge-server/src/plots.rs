@@ -635,7 +635,7 @@ fn draw_sweep<DB: DrawingBackend>(
             .draw_series(pts.iter().copied().map(dashed))
             .map_err(|e| err(&e))?;
         legend.push((
-            "upper bound (uncompressed, no latency)".to_string(),
+            "upper bound, mean over planners".to_string(),
             Swatch::Line(BLACK),
         ));
     }
@@ -692,7 +692,7 @@ mod tests {
         assert_eq!((png.width(), png.height()), (900 + LEGEND_W, 560));
         // Every entry is in the legend.
         let svg = std::fs::read_to_string(dir.join("a-covered.svg")).unwrap();
-        for label in ["greedy", "stba-m", "upper bound (uncompressed, no latency)"] {
+        for label in ["greedy", "stba-m", "upper bound, mean over planners"] {
             assert!(svg.contains(label), "{label} missing from the legend");
         }
         let _ = std::fs::remove_dir_all(&dir);

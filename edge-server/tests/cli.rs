@@ -238,6 +238,12 @@ fn plan_check_accepts_a_planned_formation_and_names_each_violation_of_an_edited_
             "plan",
             "--random-mission",
             "seed=5,uavs=30,targets=3",
+            // Water-filling levels: nothing overloaded, so the strict check
+            // passes. (The printed Alg. 2 of `greedy` declares a target
+            // overloaded here, which `plan check` refuses unless told
+            // --allow-declared-overload.)
+            "--planner",
+            "greedy-archive",
             "--qtable",
         ])
         .arg(&q)

@@ -432,10 +432,15 @@ fn publish(
         std::fs::write(&p, a2uav_edge::evaluation::paired::to_csv(&paired))
             .with_context(|| format!("{}", p.display()))?;
         println!("wrote {}", p.display());
-        println!("Greedy − best STBA, paired over the same seeds (percentage points):");
+        println!(
+            "Greedy − best STBA, paired over the same seeds (percentage points; \
+             all: every target's tasks, covered: the paper's metric, over the seeds \
+             on which both covered a target):"
+        );
         for r in &paired {
             println!(
-                "  {:<18} Δ = {} s  vs {:<7} {:+6.1} ± {:4.1}  (n = {} seeds) {}",
+                "  {:<7} {:<18} Δ = {} s  vs {:<7} {:+6.1} ± {:4.1}  (n = {} seeds) {}",
+                r.metric,
                 r.label,
                 r.delta_s,
                 r.baseline,

@@ -9,6 +9,11 @@
 //! seeds both planners ran. A difference is called significant only when
 //! the interval excludes 0 (and n ≥ 2).
 //!
+//! Both metrics are paired: `all` (the coverage-aware share of every
+//! target's tasks) over the seeds both planners ran, and `covered` (the
+//! paper's metric, of the covered targets' tasks) over the seeds on which
+//! both covered at least one target (the metric has no value otherwise).
+//!
 //! "Best STBA" is the variant (H, M or L) with the highest mean on those
 //! seeds, chosen after seeing them: that choice favours the baseline, so a
 //! significant positive difference is conservative for Greedy.
@@ -36,11 +41,30 @@ pub struct PairedRow {
     /// Half-width of the 95 % interval of that mean.
     pub ci95_pts: f64,
     pub significant: bool,
+    /// `all` (every target's tasks) or `covered` (the paper's metric).
+    pub metric: &'static str,
 }
 
+/// How a run gives a metric at a deadline.
+type MetricAt = fn(&RunResult, f64) -> Option<f64>;
+
+/// The metrics paired.
+const METRICS: [(&str, MetricAt); 2] = [
+    ("all", RunResult::pct_at),
+    ("covered", RunResult::covered_pct_at),
+];
+
 /// Greedy against its best STBA variant at every (sweep, x, Δ) where both
-/// ran on at least one common seed.
+/// ran on at least one common seed, in both metrics (`all` rows first).
 pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
+    METRICS
+        .iter()
+        .flat_map(|&(name, at)| paired_by(results, name, at))
+        .collect()
+}
+
+/// [`greedy_vs_best_stba`] in one metric.
+fn paired_by(results: &[RunResult], metric: &'static str, at: MetricAt) -> Vec<PairedRow> {
     // (sweep, x) → (label, x, Δ → planner → seed → accomplished %).
     type Seeds = BTreeMap<u64, f64>;
     type ByDelta = BTreeMap<i64, BTreeMap<String, Seeds>>;
@@ -51,7 +75,7 @@ pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
             .entry(key)
             .or_insert_with(|| (r.instance.label.clone(), r.instance.x, BTreeMap::new()));
         for &d in &r.deltas_s {
-            if let Some(p) = r.pct_at(d) {
+            if let Some(p) = at(r, d) {
                 entry
                     .2
                     .entry((d * 1e6).round() as i64)
@@ -99,6 +123,7 @@ pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
                 mean_diff_pts: mean,
                 ci95_pts: ci,
                 significant: diffs.len() >= 2 && mean.abs() > ci,
+                metric,
             });
         }
     }
@@ -108,11 +133,11 @@ pub fn greedy_vs_best_stba(results: &[RunResult]) -> Vec<PairedRow> {
 /// The rows as CSV.
 pub fn to_csv(rows: &[PairedRow]) -> String {
     let mut s = String::from(
-        "sweep,x,label,delta_s,baseline,seeds,greedy_minus_baseline_pts,ci95_pts,significant\n",
+        "sweep,x,label,delta_s,baseline,seeds,greedy_minus_baseline_pts,ci95_pts,significant,metric\n",
     );
     for r in rows {
         s += &format!(
-            "{},{},\"{}\",{},{},{},{:.3},{:.3},{}\n",
+            "{},{},\"{}\",{},{},{},{:.3},{:.3},{},{}\n",
             r.sweep,
             r.x,
             r.label,
@@ -121,7 +146,8 @@ pub fn to_csv(rows: &[PairedRow]) -> String {
             r.seeds,
             r.mean_diff_pts,
             r.ci95_pts,
-            r.significant
+            r.significant,
+            r.metric
         );
     }
     s
@@ -175,7 +201,10 @@ mod tests {
             run("greedy", 4, 90.0),
         ];
         let rows = greedy_vs_best_stba(&rs);
-        assert_eq!(rows.len(), 1);
+        assert_eq!(
+            rows.iter().map(|r| r.metric).collect::<Vec<_>>(),
+            ["all", "covered"]
+        );
         let r = &rows[0];
         assert_eq!(r.baseline, "stba-m");
         assert_eq!(r.seeds, 3);
@@ -186,7 +215,32 @@ mod tests {
             "{r:?}"
         );
         assert!(r.significant);
-        assert!(to_csv(&rows).lines().nth(1).unwrap().starts_with("d,0.05,"));
+        let csv = to_csv(&rows);
+        assert!(csv.lines().next().unwrap().ends_with(",significant,metric"));
+        assert!(csv.lines().nth(1).unwrap().starts_with("d,0.05,"));
+        assert!(csv.lines().nth(2).unwrap().ends_with(",true,covered"));
+    }
+
+    #[test]
+    fn the_papers_metric_pairs_only_seeds_where_both_planners_covered_a_target() {
+        let mut rs = vec![
+            run("greedy", 1, 12.0),
+            run("greedy", 2, 43.0),
+            run("greedy", 3, 30.0),
+            run("stba-m", 1, 10.0),
+            run("stba-m", 2, 40.0),
+            run("stba-m", 3, 0.0),
+        ];
+        // Seed 3: M-STBA covered nothing. Its 0 % of every task counts in
+        // `all`; in the paper's metric the seed has no value and is left out.
+        rs[5].tasks = 0;
+        rs[2].covered_pct = vec![60.0];
+        let rows = greedy_vs_best_stba(&rs);
+        let (all, covered) = (&rows[0], &rows[1]);
+        assert_eq!((all.metric, all.seeds), ("all", 3));
+        assert!((all.mean_diff_pts - (2.0 + 3.0 + 30.0) / 3.0).abs() < 1e-9);
+        assert_eq!((covered.metric, covered.seeds), ("covered", 2));
+        assert!((covered.mean_diff_pts - 2.5).abs() < 1e-9, "{covered:?}");
     }
 
     #[test]

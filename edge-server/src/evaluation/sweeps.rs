@@ -145,6 +145,20 @@ pub struct RunResult {
 }
 
 impl RunResult {
+    /// The paper's metric (accomplished % of the covered targets' tasks) at
+    /// deadline `delta`; `None` when the run was not scored at it or covered
+    /// nothing (no task was generated to score).
+    pub fn covered_pct_at(&self, delta: f64) -> Option<f64> {
+        if self.tasks == 0 {
+            return None;
+        }
+        let j = self
+            .deltas_s
+            .iter()
+            .position(|d| (d - delta).abs() < 1e-12)?;
+        self.covered_pct.get(j).copied()
+    }
+
     /// Accomplished % at deadline `delta`, if this run was scored at it.
     pub fn pct_at(&self, delta: f64) -> Option<f64> {
         let j = self
@@ -569,14 +583,7 @@ pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
             // nothing (no task was generated for it).
             let cov: Vec<(f64, f64)> = rs
                 .iter()
-                .filter(|r| r.tasks > 0)
-                .filter_map(|r| {
-                    let j = r
-                        .deltas_s
-                        .iter()
-                        .position(|x| (x - DELTAS[d]).abs() < 1e-12)?;
-                    Some((*r.covered_pct.get(j)?, r.upper_bound_pct))
-                })
+                .filter_map(|r| Some((r.covered_pct_at(DELTAS[d])?, r.upper_bound_pct)))
                 .collect();
             let (cm, ch) = mean_ci95(&cov.iter().map(|c| c.0).collect::<Vec<_>>());
             let (ub, _) = mean_ci95(&cov.iter().map(|c| c.1).collect::<Vec<_>>());

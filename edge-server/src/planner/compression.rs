@@ -1,17 +1,27 @@
 //! Compression (paper, Alg. 2): the compression level of every watcher,
 //! given the formation's links.
 //!
-//! Targets are taken in ascending order of their best-quality load
-//! (bytes at level 1 × fps). For each, B is its *per-target* bottleneck
-//! bandwidth: over the links of its path to σ, the smallest residual
-//! capacity divided by the number of targets still to be served through
-//! that link. The chosen level is the highest-quality one whose load fits
-//! min(B, best-quality load); its load is then subtracted from every link of
-//! the path, and L(t) = Q(s, 1) − Q(s, l) is its accuracy loss. Together
-//! with the ascending order this is water-filling: a light target takes less
-//! than its share and leaves the rest to the heavier ones behind it. (Taking
-//! B as the whole residual instead lets the first targets starve the later
-//! ones; on the sample Q table that made Greedy lose to M-STBA.)
+//! **As printed** ([`Levels::Printed`], used by [`super::greedy`]): targets
+//! are taken in ascending order of their best-quality load (bytes at level
+//! 1 × fps). For each, B is the bottleneck residual bandwidth of its path
+//! to σ: the smallest residual capacity over the links of the path. The
+//! chosen level is the highest-quality one whose load fits min(B,
+//! best-quality load); its load is then subtracted from every link of the
+//! path, and L(t) = Q(s, 1) − Q(s, l) is its accuracy loss. A target
+//! earlier in the order can take all of a shared link, leaving the later
+//! ones to compress hard or overload.
+//!
+//! **Water-filling** ([`Levels::WaterFilling`], a deviation, used by the
+//! variant [`super::greedy_archive`], the MILP's warm start and the level
+//! controller's split): B is the *per-target* bottleneck, the smallest
+//! residual divided by the number of targets still to be served through
+//! that link. With the ascending order a light target takes less than its
+//! share and leaves the rest to the heavier ones behind it. Why it exists:
+//! on the sample Q table the printed rule let the first targets starve the
+//! later ones, and the variant planner was built with this rule. It is
+//! kept apart from the printed rule so that `greedy` is Alg. 2 as printed;
+//! docs/planning.md compares the two on the same instances.
+//!
 //! When not even level 100 fits, the watcher sends level 100 anyway and the
 //! target is marked **overloaded**: only the share B / load of its tasks is
 //! expected to get through, and that share is what the prediction counts.
@@ -51,8 +61,12 @@ fn levels<'q>(q: &'q QTable, scenario: &str) -> Result<&'q [QEntry], PlanError> 
 /// How watchers' levels are chosen.
 #[derive(Clone, Copy, Debug)]
 pub enum Levels<'a> {
-    /// Alg. 2: the best quality that fits the path.
-    Adaptive,
+    /// Alg. 2 as printed: the best quality that fits the path's bottleneck
+    /// residual.
+    Printed,
+    /// Alg. 2 with B shared among the targets still to use each link (see
+    /// the module doc): the variant's rule.
+    WaterFilling,
     /// Every watcher at this level (the STBA variants).
     Fixed(CompressionLevel),
     /// A level per target index, decided elsewhere (the MILP).
@@ -91,10 +105,11 @@ pub fn compression(
     let mut out = Vec::with_capacity(watchers.len());
     for (node, t, qs) in watchers {
         let path = layout.path_to_edge(node);
-        // Fair shares decide levels; given levels only need to fit.
+        // Water-filling shares B among the link's remaining targets; the
+        // printed rule, fixed and given levels compare with the residual.
         let share_of = |i: usize| match levels_rule {
-            Levels::Adaptive => users[i].max(1) as f64,
-            Levels::Fixed(_) | Levels::Given(_) => 1.0,
+            Levels::WaterFilling => users[i].max(1) as f64,
+            Levels::Printed | Levels::Fixed(_) | Levels::Given(_) => 1.0,
         };
         let b = path
             .iter()
@@ -106,7 +121,7 @@ pub fn compression(
         let best = &qs[0];
         let fits = |e: &&QEntry| e.mean_bytes * m.fps <= b.min(best.mean_bytes * m.fps) + 1e-9;
         let fixed = match levels_rule {
-            Levels::Adaptive => None,
+            Levels::Printed | Levels::WaterFilling => None,
             Levels::Fixed(l) => Some(l),
             Levels::Given(map) => map.get(&t).copied(),
         };
@@ -145,4 +160,79 @@ pub fn compression(
         });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planner::layout::Node;
+    use a2uav_common::planning::geometry::Point;
+    use a2uav_common::planning::mission::{LinkModel, TargetSpec};
+
+    /// σ ← relay ← two watchers, 1 fps over 250 kB/s links: one `maritime`
+    /// target at level 1 (160.8 kB) fits the shared relay → σ link, two do not.
+    fn shared_link() -> (Layout, Mission) {
+        let mut m = Mission::random(1, 3, 2, &["maritime".to_string()]);
+        m.edge = Point::new(100.0, 0.0);
+        m.fps = 1.0;
+        m.link = LinkModel::Constant {
+            bytes_per_s: 250_000.0,
+        };
+        m.targets = [(120.0, 0.0), (110.0, 10.0)]
+            .iter()
+            .enumerate()
+            .map(|(i, &(x, y))| TargetSpec {
+                id: i as u32 + 1,
+                x,
+                y,
+                scenario: "maritime".into(),
+            })
+            .collect();
+        let node = |x, y, parent, watch| Node {
+            pos: Point::new(x, y),
+            parent,
+            watch,
+        };
+        let layout = Layout {
+            nodes: vec![
+                node(110.0, 0.0, None, None),
+                node(120.0, 0.0, Some(0), Some(0)),
+                node(110.0, 10.0, Some(0), Some(1)),
+            ],
+        };
+        (layout, m)
+    }
+
+    fn level(c: &Compressed) -> u8 {
+        c.prediction.level.unwrap().get()
+    }
+
+    #[test]
+    fn printed_gives_the_first_target_the_whole_bottleneck_and_water_filling_splits_it() {
+        let q = crate::planner::tests::test_q();
+        let (layout, m) = shared_link();
+        // As printed: target 1 (first of two equal loads) sees the whole
+        // 250 kB/s and keeps level 1; target 2 gets the 89.2 kB/s left.
+        let p = compression(&layout, &m, &q, Levels::Printed).unwrap();
+        assert_eq!((p[0].node, level(&p[0]), p[0].loss), (1, 1, 0.0), "{p:?}");
+        assert!(p[0].prediction.bandwidth_bytes_per_s >= 249_999.0);
+        assert!(
+            (p[1].prediction.bandwidth_bytes_per_s - 89_184.0).abs() < 1.0,
+            "{p:?}"
+        );
+        assert!(p[1].loss > 0.0 && p[1].prediction.load_bytes_per_s <= 89_184.0);
+        // Water-filling: target 1's B is half the link, so both compress.
+        let w = compression(&layout, &m, &q, Levels::WaterFilling).unwrap();
+        assert!((w[0].prediction.bandwidth_bytes_per_s - 125_000.0).abs() < 1.0);
+        assert!(level(&w[0]) > 1 && level(&w[1]) > 1, "{w:?}");
+        assert!(
+            level(&w[1]) <= level(&w[0]),
+            "the later target gets the rest"
+        );
+        for c in [&p, &w] {
+            let shared: f64 = c.iter().map(|x| x.prediction.load_bytes_per_s).sum();
+            assert!(shared <= 250_000.0 + 1e-6, "{c:?}");
+            assert!(c.iter().all(|x| !x.prediction.overloaded));
+        }
+    }
 }

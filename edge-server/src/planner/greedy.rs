@@ -9,7 +9,9 @@
 //!    cost ∞ (the fleet-size check);
 //! 2. t_best = argmin c_t, c_best = c_{t_best};
 //! 3. τ_los = the line-of-sight tree from σ to t_best (a straight chain of
-//!    relays), c_los its Cost_α against an empty tree;
+//!    relays), c_los its Cost_α against an empty tree (every vertex of
+//!    τ_los is new), deployed next to Ψ ∪ τ_par (the share's denominator
+//!    counts both as placed, since τ_par is kept whichever way step 4 goes);
 //! 4. if c_los < c_best − c_par, τ_par goes into Ψ and τ_los becomes the
 //!    new partial tree (c_par = c_los); otherwise τ_par = τ_{t_best}
 //!    (c_par = c_best);
@@ -17,7 +19,9 @@
 //! 6. (lines 9–11) when T is empty or the fleet is used up, τ_par is merged
 //!    into Ψ and the loop ends.
 //!
-//! Ψ is the formation; Alg. 2 ([`compression`]) sets its levels.
+//! Ψ is the formation; Alg. 2 as printed ([`Levels::Printed`]: B is the
+//! bottleneck residual of the target's path) sets its levels, here and
+//! inside every Cost_α.
 //!
 //! **Readings where the printed text leaves a choice** (each also in
 //! docs/planning.md):
@@ -42,6 +46,8 @@
 //! - When every candidate costs ∞ and so does t_best's line-of-sight tree,
 //!   t_best cannot be covered with the UAVs left: it is removed from T and
 //!   the round ends, which keeps step 5's guarantee that T shrinks.
+//! - Before the first round τ_par is empty and c_par = 0, so the first
+//!   comparison is c_los < c_best.
 //! - Ties in step 2 go to the candidate with the most expected accomplished
 //!   tasks, then to the lower target index, so the result is deterministic.
 //!
@@ -124,7 +130,7 @@ fn cost_of(
     if all.len() > fleet {
         return Ok((f64::INFINITY, infeasible(all)));
     }
-    let compressed = compression(&all, m, q, Levels::Adaptive)?;
+    let compressed = compression(&all, m, q, Levels::Printed)?;
     let losses: Vec<f64> = compressed
         .iter()
         .filter(|c| c.node >= offset)
@@ -302,7 +308,7 @@ fn run(m: &Mission, q: &QTable, evaluation: Evaluation) -> Result<Candidate, Pla
             c_par = c_best;
         }
     }
-    let compressed = compression(&psi, m, q, Levels::Adaptive)?;
+    let compressed = compression(&psi, m, q, Levels::Printed)?;
     Ok(Candidate {
         expected: expected(&compressed),
         layout: psi,

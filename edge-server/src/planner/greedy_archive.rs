@@ -6,9 +6,12 @@
 //! committed trees; instead of the paper's line-of-sight rule it compares a
 //! branch from the nearest node with a fresh TST *by UAV count*; its Cost_α
 //! counts the change in node count and leaves σ out of the denominator
-//! ([`super::cost::cost_alpha_by_count`]); and it returns the archived
-//! snapshot with the most expected accomplished tasks, which the paper does
-//! not do. On the paper's instances at 50 UAVs it covers about one target
+//! ([`super::cost::cost_alpha_by_count`]); its Alg. 2 shares each link's
+//! residual among the targets still to use it (water-filling,
+//! [`super::compression::Levels::WaterFilling`]) where the printed Alg. 2
+//! gives each target the whole bottleneck residual; and it returns the
+//! archived snapshot with the most expected accomplished tasks, which the
+//! paper does not do. On the paper's instances at 50 UAVs it covers about one target
 //! more than the printed algorithm, with fewer links into σ;
 //! docs/planning.md sets the two side by side.
 //!
@@ -20,7 +23,7 @@
 //! - a fresh TST over σ, the covered targets and t.
 //!
 //! A candidate larger than the fleet is dropped (*fleet-size check*). The
-//! rest are compressed (Alg. 2) and scored with Cost_α; the cheapest one
+//! rest are compressed (Alg. 2, water-filling) and scored with Cost_α; the cheapest one
 //! becomes the formation. Rounds continue while targets remain uncovered
 //! and UAVs remain (its own loop condition; the printed algorithm ends in
 //! lines 9–11 instead, see [`super::greedy`]). Every round's formation goes into the archive Ψ, and
@@ -112,7 +115,7 @@ fn run(m: &Mission, q: &QTable, evaluation: Evaluation) -> Result<Candidate, Pla
                 }
             }
             super::greedy::scored();
-            let compressed = compression(&layout, m, q, Levels::Adaptive)?;
+            let compressed = compression(&layout, m, q, Levels::WaterFilling)?;
             let mean_loss =
                 compressed.iter().map(|c| c.loss).sum::<f64>() / compressed.len().max(1) as f64;
             let cost = cost_alpha_by_count(m.alpha, mean_loss, added, current.layout.len(), fleet);

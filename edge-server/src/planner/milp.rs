@@ -178,8 +178,11 @@ pub fn opt(
     let n = cand.len();
 
     // Greedy's levels per target: offered to the MILP and used as its start.
+    // Water-filling levels, whichever Greedy gave `warm` (the rule Opt was
+    // built and measured with): they split a shared link, where the printed
+    // Alg. 2 can leave a later target overloaded and the start infeasible.
     let warm_levels: BTreeMap<usize, CompressionLevel> =
-        super::compression::compression(warm, m, q, super::compression::Levels::Adaptive)?
+        super::compression::compression(warm, m, q, super::compression::Levels::WaterFilling)?
             .iter()
             .filter_map(|c| Some((warm.nodes[c.node].watch?, c.prediction.level?)))
             .collect();

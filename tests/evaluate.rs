@@ -154,6 +154,15 @@ fn one_small_point_runs_every_planner_through_ns3() {
         .collect();
     assert!(p[4].starts_with("stba-"), "{paired}");
     assert_eq!(p[5], "2", "paired over both seeds: {paired}");
+    assert_eq!(p[9], "all", "{paired}");
+    // And in the paper's metric (both planners cover a target on each seed).
+    let c: Vec<&str> = paired
+        .lines()
+        .nth(2)
+        .expect("a covered row")
+        .split(',')
+        .collect();
+    assert_eq!((c[5], c[9]), ("2", "covered"), "{paired}");
     assert!(stdout.contains("Greedy − best STBA"), "{stdout}");
     for f in ["point.png", "point.svg"] {
         assert!(std::fs::metadata(eval.join(f)).unwrap().len() > 1000, "{f}");

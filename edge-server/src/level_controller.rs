@@ -10,12 +10,17 @@
 //! formation, every scenario's Q table and Alg. 2; every hop's uplink
 //! measures itself (`uav-agent/src/uplink_policy.rs`) and
 //! reports to the edge, and the edge computes one split for all watchers
-//! and sends the levels that change. The split is Alg. 2's own
+//! and sends the levels that change. The split is Alg. 2 with
 //! water-filling ([`split`]: targets in ascending order of best-quality
 //! load, each link's residual shared among the targets still to be served
-//! through it, the best level that fits), run over *budgets* in place of
-//! the plan's link capacities, so watchers behind one bottleneck get the
-//! plan's fair split of what the bottleneck really carries.
+//! through it, the best level that fits; the rule of `greedy-archive`, see
+//! [`crate::planner::compression`]), run over *budgets* in place of the
+//! plan's link capacities, so watchers behind one bottleneck get a fair
+//! split of what the bottleneck really carries. The plan's levels are the
+//! ceiling, and they come back exactly once every budget is back at its
+//! capacity, whichever planner made them (the printed Alg. 2 of `greedy`
+//! splits a trunk unevenly, so the water-filling split of the capacities
+//! is not always the plan).
 //!
 //! **The rules**, per link, on each report:
 //! - *congested*: the queueing delay passed `delay_fraction` × Δ, or
@@ -211,9 +216,9 @@ pub struct LevelController {
 
 impl LevelController {
     /// A controller for `watchers` at `fps`, with the plan's link
-    /// capacities. It starts at Alg. 2's split of those capacities, which
-    /// is the plan's (a test checks this against the planner's
-    /// compression step).
+    /// capacities. It starts at the water-filling split of those
+    /// capacities, which is also its ceiling; [`LevelController::from_plan`]
+    /// puts the formation's own levels in their place.
     pub fn new(
         cfg: ControllerConfig,
         fps: f64,
@@ -454,7 +459,15 @@ impl LevelController {
     }
 
     fn apply(&mut self, now_us: u64) -> Vec<LevelChange> {
-        let next = self.split_now();
+        // With every link back at its plan capacity the plan's own levels
+        // hold, whichever rule made them: `greedy`'s printed Alg. 2 gives
+        // the first targets on a trunk more than the water-filling split
+        // would, so the split of the capacities is not always the plan.
+        let restored = self.links.values().all(|l| l.budget.is_none());
+        let mut next = self.split_now();
+        if restored {
+            next.extend(self.planned.iter().map(|(&u, &l)| (u, l)));
+        }
         let mut out = Vec::new();
         for (&uav, &level) in &next {
             // Never above the plan's quality.

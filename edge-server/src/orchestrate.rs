@@ -248,6 +248,21 @@ fn active_set(f: &Formation) -> BTreeSet<u8> {
 /// The `plan` event: a summary per UAV, and the whole formation (the
 /// dashboard draws it; the mission record keeps it).
 fn emit_plan(f: &Formation, fps: f64, plan_ms: f64, reason: &str) {
+    // A declared overload is a plan, not an error (the printed Alg. 2 of
+    // `greedy` and the fixed-level STBAs make them): its watcher sends level
+    // 100 into a link that cannot carry it, and the agents drop what
+    // waits past Δ. Said once per plan, so an operator can pick another
+    // planner (`greedy-archive` shares links among targets instead).
+    let overloaded: Vec<u32> = f
+        .predictions
+        .iter()
+        .filter(|p| p.overloaded)
+        .map(|p| p.target)
+        .collect();
+    if !overloaded.is_empty() {
+        warn!(planner = %f.planner, reason, targets = ?overloaded,
+            "the plan declares targets overloaded: even level 100 exceeds a link on their path");
+    }
     let roles: Vec<serde_json::Value> = f
         .uavs
         .iter()

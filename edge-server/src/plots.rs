@@ -187,13 +187,13 @@ pub fn formation_plot(
     let is_svg = path.extension().is_some_and(|e| e == "svg");
     if is_svg {
         draw_formation(
-            SVGBackend::new(path, (900, 900)).into_drawing_area(),
+            SVGBackend::new(path, (900 + LEGEND_W, 900)).into_drawing_area(),
             f,
             area,
         )
     } else {
         draw_formation(
-            BitMapBackend::new(path, (900, 900)).into_drawing_area(),
+            BitMapBackend::new(path, (900 + LEGEND_W, 900)).into_drawing_area(),
             f,
             area,
         )
@@ -208,8 +208,11 @@ fn draw_formation<DB: DrawingBackend>(
     use a2uav_common::planning::vocabulary::{NextHop, Role};
     let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
     root.fill(&WHITE).map_err(|e| err(&e))?;
+    // The legend has a panel of its own: inside, it hid targets near a corner.
+    let (w, _) = root.dim_in_pixel();
+    let (plot, side) = root.split_horizontally(w.saturating_sub(LEGEND_W));
     let covered = f.predictions.iter().filter(|p| p.covered).count();
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&plot)
         .caption(
             format!(
                 "{}: {covered}/{} targets, {:.1} accomplished tasks/s expected",
@@ -250,9 +253,7 @@ fn draw_formation<DB: DrawingBackend>(
                 .iter()
                 .map(|t| Cross::new((t.x, t.y), 6, RED.stroke_width(2))),
         )
-        .map_err(|e| err(&e))?
-        .label("target")
-        .legend(|(x, y)| Cross::new((x, y), 5, RED.stroke_width(2)));
+        .map_err(|e| err(&e))?;
     chart
         .draw_series(
             f.uavs
@@ -260,9 +261,7 @@ fn draw_formation<DB: DrawingBackend>(
                 .filter(|u| u.role == Role::Relay)
                 .map(|u| Circle::new((u.x, u.y), 2, BLUE.filled())),
         )
-        .map_err(|e| err(&e))?
-        .label("relay")
-        .legend(|(x, y)| Circle::new((x, y), 3, BLUE.filled()));
+        .map_err(|e| err(&e))?;
     let green = RGBColor(30, 150, 60);
     chart
         .draw_series(
@@ -271,9 +270,7 @@ fn draw_formation<DB: DrawingBackend>(
                 .filter(|u| u.role == Role::Watch)
                 .map(|u| Circle::new((u.x, u.y), 5, green.filled())),
         )
-        .map_err(|e| err(&e))?
-        .label("watcher (level)")
-        .legend(move |(x, y)| Circle::new((x, y), 5, green.filled()));
+        .map_err(|e| err(&e))?;
     chart
         .draw_series(
             f.uavs
@@ -295,16 +292,16 @@ fn draw_formation<DB: DrawingBackend>(
             [(f.edge.x - 4.0, f.edge.y), (f.edge.x + 4.0, f.edge.y + 8.0)],
             BLACK.filled(),
         )])
-        .map_err(|e| err(&e))?
-        .label("edge σ")
-        .legend(|(x, y)| Rectangle::new([(x - 4, y - 4), (x + 4, y + 4)], BLACK.filled()));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
         .map_err(|e| err(&e))?;
+    draw_legend(
+        &side,
+        &[
+            ("target".to_string(), Swatch::Cross(RED)),
+            ("relay".to_string(), Swatch::Dot(BLUE, 3)),
+            ("watcher (l = its level)".to_string(), Swatch::Dot(green, 5)),
+            ("edge σ".to_string(), Swatch::Square(BLACK)),
+        ],
+    )?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
@@ -382,6 +379,12 @@ const LEGEND_W: u32 = 300;
 enum Swatch {
     Bar(RGBColor),
     Line(RGBColor),
+    /// A cross (a formation's target).
+    Cross(RGBColor),
+    /// A filled dot of this radius (a formation's UAV).
+    Dot(RGBColor, i32),
+    /// A filled square (σ).
+    Square(RGBColor),
 }
 
 /// The legend in its own panel `area`, entries top to bottom.
@@ -407,6 +410,18 @@ fn draw_legend<DB: DrawingBackend>(
                 .draw(&PathElement::new(
                     vec![(x0, y), (x0 + 18, y)],
                     c.stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?,
+            Swatch::Cross(c) => area
+                .draw(&Cross::new((x0 + 8, y), 5, c.stroke_width(2)))
+                .map_err(|e| err(&e))?,
+            Swatch::Dot(c, r) => area
+                .draw(&Circle::new((x0 + 8, y), r, c.filled()))
+                .map_err(|e| err(&e))?,
+            Swatch::Square(c) => area
+                .draw(&Rectangle::new(
+                    [(x0 + 4, y - 4), (x0 + 12, y + 4)],
+                    c.filled(),
                 ))
                 .map_err(|e| err(&e))?,
         }
@@ -693,6 +708,33 @@ mod tests {
         // Every entry is in the legend.
         let svg = std::fs::read_to_string(dir.join("a-covered.svg")).unwrap();
         for label in ["greedy", "stba-m", "upper bound, mean over planners"] {
+            // As a text element of its own: the caption says "targets" too.
+            assert!(
+                svg.contains(&format!(">{label}<")),
+                "{label} missing from the legend"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_formation_is_drawn_with_its_legend_beside_the_area() {
+        let q = crate::planner::tests::test_q();
+        let m = a2uav_common::planning::mission::Mission::random(
+            1,
+            20,
+            3,
+            &["maritime".to_string(), "tools".to_string()],
+        );
+        let f = crate::planner::plan(crate::planner::PlannerKind::Greedy, &m, &q).unwrap();
+        let dir = std::env::temp_dir().join(format!("a2uav-formation-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        formation_plot(&f, m.area, &dir.join("f.png")).unwrap();
+        formation_plot(&f, m.area, &dir.join("f.svg")).unwrap();
+        let png = image::open(dir.join("f.png")).unwrap();
+        assert_eq!((png.width(), png.height()), (900 + LEGEND_W, 900));
+        let svg = std::fs::read_to_string(dir.join("f.svg")).unwrap();
+        for label in ["target", "relay", "watcher (l = its level)", "edge σ"] {
             assert!(svg.contains(label), "{label} missing from the legend");
         }
         let _ = std::fs::remove_dir_all(&dir);

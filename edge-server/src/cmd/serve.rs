@@ -16,7 +16,9 @@ pub(crate) struct MissionArgs {
     /// Dataset to analyse a missing Q table from.
     #[arg(long, requires = "mission")]
     pub(crate) dataset: Option<PathBuf>,
-    /// Planner for --mission.
+    /// Planner for --mission: `greedy` is Algorithm 1 with Alg. 2 as printed,
+    /// which can leave targets behind a shared link overloaded (logged as a
+    /// warning per plan); `greedy-archive` shares each link among its targets.
     #[arg(long, value_enum, default_value = "greedy")]
     pub(crate) planner: a2uav_edge::planner::PlannerKind,
     /// MAVLink endpoint (default: `udpin:` on the fleet file's `[mavlink] edge`).

@@ -576,3 +576,64 @@ fn the_formations_own_levels_are_the_start_and_the_ceiling() {
     }
     assert_eq!(c.level(id), Some(CompressionLevel::new(90).unwrap()));
 }
+
+#[test]
+fn a_printed_greedy_plan_on_a_shared_trunk_comes_back_exactly_after_a_cut() {
+    // σ at (100, 0), the fleet starting there, two `maritime` targets 40 m
+    // out and 10 m apart, α = 0 (only UAVs count), 1 fps, 250 kB/s links:
+    // printed Greedy grows one tree, so both watchers share the link into
+    // σ, and its printed Alg. 2 gives the first target the whole
+    // bottleneck, the second what is left.
+    let q = test_q();
+    let mut m = Mission::random(1, 10, 2, &["maritime".to_string()]);
+    m.edge = a2uav_common::planning::geometry::Point::new(100.0, 0.0);
+    m.alpha = 0.0;
+    m.fps = 1.0;
+    m.link = a2uav_common::planning::mission::LinkModel::Constant {
+        bytes_per_s: 250_000.0,
+    };
+    for (t, y) in m.targets.iter_mut().zip([0.0, 10.0]) {
+        (t.x, t.y, t.scenario) = (140.0, y, "maritime".into());
+    }
+    for u in &mut m.uavs {
+        (u.x, u.y) = (100.0, 0.0);
+    }
+    let f = plan(PlannerKind::Greedy, &m, &q).unwrap();
+    let planned: BTreeMap<u32, CompressionLevel> = f
+        .uavs
+        .iter()
+        .filter(|u| u.role == Role::Watch)
+        .filter_map(|u| Some((u.id, u.level?)))
+        .collect();
+    assert_eq!(planned.len(), 2, "{f:?}");
+    let trunk = f
+        .uavs
+        .iter()
+        .find(|u| u.next_hop == Some(NextHop::Edge))
+        .expect("a UAV linked to σ")
+        .id;
+    let cfg = ControllerConfig::for_deadline(DELTA);
+    let mut c = LevelController::from_plan(cfg.clone(), &f, &m, &q).unwrap();
+    assert!(c.watchers.iter().all(|w| w.path.contains(&trunk)));
+    assert_eq!(c.levels(), &planned);
+    // The premise: the water-filling split of the same capacities is not
+    // the plan, so a controller that restored by re-splitting would not
+    // give the plan back.
+    let capacity: BTreeMap<LinkId, f64> = c.links.iter().map(|(&l, k)| (l, k.capacity)).collect();
+    let water = LevelController::new(cfg, m.fps, c.watchers.clone(), &capacity);
+    assert_ne!(water.levels(), &planned);
+    // The trunk carries a third of its rate for a while: both degrade.
+    for i in 0..5 {
+        let _ = c.report(trunk, congested(Some(80_000.0)), i * 1_000_000);
+    }
+    for (&u, &l) in &planned {
+        assert!(c.level(u).unwrap() > l, "UAV {u} still at {l:?}");
+    }
+    // Then quiet minutes: the probes climb until every budget is the
+    // capacity again, and the plan's own levels are back.
+    for t in (6..300).map(|s| s * 1_000_000) {
+        let _ = c.tick(t);
+    }
+    assert_eq!(c.budget(trunk), None);
+    assert_eq!(c.levels(), &planned);
+}

@@ -25,6 +25,8 @@
 //! When not even level 100 fits, the watcher sends level 100 anyway and the
 //! target is marked **overloaded**: only the share B / load of its tasks is
 //! expected to get through, and that share is what the prediction counts.
+//! What is subtracted from its path is what it is expected to carry,
+//! min(load, B), so the links behind it are left at 0, never below.
 //!
 //! With [`Levels::Fixed`] (the STBA baselines) every watcher uses one level
 //! and is overloaded whenever it does not fit what is left of its path;
@@ -234,5 +236,40 @@ mod tests {
             assert!(shared <= 250_000.0 + 1e-6, "{c:?}");
             assert!(c.iter().all(|x| !x.prediction.overloaded));
         }
+    }
+
+    #[test]
+    fn a_target_left_less_than_level_100_is_overloaded_and_counts_only_what_gets_through() {
+        let q = crate::planner::tests::test_q();
+        let (layout, mut m) = shared_link();
+        // 161 kB/s: level 1 of the first target (160.8 kB) fits, and about
+        // 200 B/s are left for the second, less than its level 100.
+        m.link = LinkModel::Constant {
+            bytes_per_s: 161_000.0,
+        };
+        let p = compression(&layout, &m, &q, Levels::Printed).unwrap();
+        assert_eq!(level(&p[0]), 1, "{p:?}");
+        assert!(!p[0].prediction.overloaded);
+        let o = &p[1].prediction;
+        let b = 161_000.0 - p[0].prediction.load_bytes_per_s;
+        assert!(o.overloaded, "{o:?}");
+        assert_eq!(level(&p[1]), 100);
+        assert!((o.bandwidth_bytes_per_s - b).abs() < 1e-6, "{o:?}");
+        assert!(o.load_bytes_per_s > b, "{o:?}");
+        // Only the carried share B / load of its tasks is counted.
+        let want = m.fps * o.accuracy * b / o.load_bytes_per_s;
+        assert!((o.expected_accomplished_per_s - want).abs() < 1e-9, "{o:?}");
+        // Water-filling gives each half the link: neither is overloaded.
+        let w = compression(&layout, &m, &q, Levels::WaterFilling).unwrap();
+        assert!(w.iter().all(|x| !x.prediction.overloaded), "{w:?}");
+        // A fixed level 1 for both (an STBA): the second finds ~200 B/s.
+        let f = compression(
+            &layout,
+            &m,
+            &q,
+            Levels::Fixed(CompressionLevel::new(1).unwrap()),
+        )
+        .unwrap();
+        assert!(!f[0].prediction.overloaded && f[1].prediction.overloaded);
     }
 }

@@ -38,10 +38,11 @@
 //! - Levels: the MILP chooses among 11 levels (1, 10, …, 100) plus the
 //!   levels Greedy picked, not all 100: every level is one binary per
 //!   target, so this is 11 binaries per target instead of 100
-//!   (`MilpOptions::levels` takes any set, all 100 included). Greedy's
-//!   levels are added so that the choice Greedy made for each target is
-//!   open to Opt too, and its formation can be offered to HiGHS as a start
-//!   (HiGHS may reject it, e.g. where Greedy declared a target overloaded).
+//!   (`MilpOptions::levels` takes any set, all 100 included). The levels
+//!   Alg. 2 gives the warm-start layout are added, under both rules (as
+//!   printed, the choice `greedy` made; water-filling, the start offered to
+//!   HiGHS), so that Greedy's choice for each target is open to Opt too
+//!   (HiGHS may still reject the start, e.g. where a target is overloaded).
 //!
 //! Corrections to the printed model:
 //! 1. its objective sums the accuracy flow *out of* σ, which conservation
@@ -188,6 +189,13 @@ pub fn opt(
             .collect();
     let mut levels = opts.levels.clone();
     levels.extend(warm_levels.values().copied());
+    // The printed Alg. 2's levels on the same layout are offered too, so
+    // the choice `greedy` made for each target is open to Opt.
+    levels.extend(
+        super::compression::compression(warm, m, q, super::compression::Levels::Printed)?
+            .iter()
+            .filter_map(|c| c.prediction.level),
+    );
     levels.sort_unstable();
     levels.dedup();
 

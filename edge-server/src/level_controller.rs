@@ -17,10 +17,12 @@
 //! [`crate::planner::compression`]), run over *budgets* in place of the
 //! plan's link capacities, so watchers behind one bottleneck get a fair
 //! split of what the bottleneck really carries. The plan's levels are the
-//! ceiling, and they come back exactly once every budget is back at its
-//! capacity, whichever planner made them (the printed Alg. 2 of `greedy`
-//! splits a trunk unevenly, so the water-filling split of the capacities
-//! is not always the plan).
+//! ceiling, and they hold exactly for every watcher that no budgeted link
+//! reaches (none on its path, nor on the paths of the watchers it shares
+//! links with), whichever planner made them: the printed Alg. 2 of
+//! `greedy` splits a trunk unevenly, so the water-filling split of the
+//! capacities is not always the plan, and a cut in one branch of the tree
+//! must not re-split another.
 //!
 //! **The rules**, per link, on each report:
 //! - *congested*: the queueing delay passed `delay_fraction` × Δ, or
@@ -385,8 +387,9 @@ impl LevelController {
             // coarsest level) keeps a long stall from halving it to 0.
             None => (0.5 * l.budget.unwrap_or(l.capacity)).max(1e-3 * l.capacity),
         };
-        // Only ever lowered here: a congested link does not earn more.
-        if l.budget.is_some_and(|b| b <= budget) {
+        // Only ever lowered here: a congested link does not earn more, and
+        // one measured to carry its plan capacity keeps the plan.
+        if budget >= l.capacity || l.budget.is_some_and(|b| b <= budget) {
             return Vec::new();
         }
         l.budget = Some(budget);
@@ -458,15 +461,52 @@ impl LevelController {
         split(&self.watchers, residual, self.fps)
     }
 
+    /// The watchers no budget reaches: none of the links on their paths,
+    /// nor on the paths of the watchers they share a link with (and so
+    /// on), has a budget. They are split-independent of every budgeted
+    /// link, so the plan's own levels hold for them.
+    fn untouched(&self) -> Vec<u32> {
+        let mut hot: std::collections::BTreeSet<LinkId> = self
+            .links
+            .iter()
+            .filter(|(_, l)| l.budget.is_some())
+            .map(|(&id, _)| id)
+            .collect();
+        let mut touched = vec![false; self.watchers.len()];
+        loop {
+            let mut grew = false;
+            for (i, w) in self.watchers.iter().enumerate() {
+                if !touched[i] && w.path.iter().any(|l| hot.contains(l)) {
+                    touched[i] = true;
+                    grew = true;
+                    hot.extend(w.path.iter().copied());
+                }
+            }
+            if !grew {
+                break;
+            }
+        }
+        self.watchers
+            .iter()
+            .zip(touched)
+            .filter(|(_, t)| !t)
+            .map(|(w, _)| w.uav)
+            .collect()
+    }
+
     fn apply(&mut self, now_us: u64) -> Vec<LevelChange> {
-        // With every link back at its plan capacity the plan's own levels
-        // hold, whichever rule made them: `greedy`'s printed Alg. 2 gives
-        // the first targets on a trunk more than the water-filling split
-        // would, so the split of the capacities is not always the plan.
-        let restored = self.links.values().all(|l| l.budget.is_none());
+        // Where no budget reaches (a branch of the tree whose links are
+        // all at their plan capacity, or the whole tree once restored) the
+        // plan's own levels hold, whichever rule made them: `greedy`'s
+        // printed Alg. 2 gives the first targets on a trunk more than the
+        // water-filling split would, so the split of the capacities is not
+        // always the plan. Watchers that share no link split
+        // independently, so the split elsewhere is unchanged by this.
         let mut next = self.split_now();
-        if restored {
-            next.extend(self.planned.iter().map(|(&u, &l)| (u, l)));
+        for uav in self.untouched() {
+            if let Some(&l) = self.planned.get(&uav) {
+                next.insert(uav, l);
+            }
         }
         let mut out = Vec::new();
         for (&uav, &level) in &next {

@@ -249,9 +249,9 @@ fn active_set(f: &Formation) -> BTreeSet<u8> {
 /// dashboard draws it; the mission record keeps it).
 fn emit_plan(f: &Formation, fps: f64, plan_ms: f64, reason: &str) {
     // A declared overload is a plan, not an error (the printed Alg. 2 of
-    // `greedy` and the fixed-level STBAs make them): its watcher sends level
-    // 100 into a link that cannot carry it, and the agents drop what
-    // waits past Δ. Said once per plan, so an operator can pick another
+    // `greedy` and the fixed-level STBAs make them): its watcher sends a
+    // load (level 100, or the STBA's fixed level) into a link that cannot
+    // carry it, and the agents drop what waits past Δ. Said once per plan, so an operator can pick another
     // planner (`greedy-archive` shares links among targets instead).
     let overloaded: Vec<u32> = f
         .predictions
@@ -261,7 +261,7 @@ fn emit_plan(f: &Formation, fps: f64, plan_ms: f64, reason: &str) {
         .collect();
     if !overloaded.is_empty() {
         warn!(planner = %f.planner, reason, targets = ?overloaded,
-            "the plan declares targets overloaded: even level 100 exceeds a link on their path");
+            "the plan declares targets overloaded: their level's load exceeds a link on their path");
     }
     let roles: Vec<serde_json::Value> = f
         .uavs

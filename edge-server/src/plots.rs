@@ -708,9 +708,10 @@ mod tests {
         // Every entry is in the legend.
         let svg = std::fs::read_to_string(dir.join("a-covered.svg")).unwrap();
         for label in ["greedy", "stba-m", "upper bound, mean over planners"] {
-            // As a text element of its own: the caption says "targets" too.
+            // As a text element of its own (plotters writes its text on a
+            // line between the tags).
             assert!(
-                svg.contains(&format!(">{label}<")),
+                svg.contains(&format!(">\n{label}\n</text>")),
                 "{label} missing from the legend"
             );
         }
@@ -735,7 +736,11 @@ mod tests {
         assert_eq!((png.width(), png.height()), (900 + LEGEND_W, 900));
         let svg = std::fs::read_to_string(dir.join("f.svg")).unwrap();
         for label in ["target", "relay", "watcher (l = its level)", "edge σ"] {
-            assert!(svg.contains(label), "{label} missing from the legend");
+            // A text element of its own: the caption says "targets" too.
+            assert!(
+                svg.contains(&format!(">\n{label}\n</text>")),
+                "{label} missing from the legend"
+            );
         }
         let _ = std::fs::remove_dir_all(&dir);
     }

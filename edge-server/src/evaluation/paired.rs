@@ -173,7 +173,9 @@ mod tests {
             planner: planner.into(),
             deltas_s: vec![0.1],
             accomplished_pct: vec![pct],
-            covered_pct: vec![pct],
+            // The paper's metric, over fewer tasks: twice the share here,
+            // so a row that read the wrong field would show it.
+            covered_pct: vec![2.0 * pct],
             upper_bound_pct: 90.0,
             plan_ms: 1.0,
             covered: 1,
@@ -215,6 +217,9 @@ mod tests {
             "{r:?}"
         );
         assert!(r.significant);
+        let c = &rows[1];
+        assert_eq!((c.baseline.as_str(), c.seeds), ("stba-m", 3));
+        assert!((c.mean_diff_pts - 5.0).abs() < 1e-9, "{c:?}");
         let csv = to_csv(&rows);
         assert!(csv.lines().next().unwrap().ends_with(",significant,metric"));
         assert!(csv.lines().nth(1).unwrap().starts_with("d,0.05,"));
@@ -240,7 +245,8 @@ mod tests {
         assert_eq!((all.metric, all.seeds), ("all", 3));
         assert!((all.mean_diff_pts - (2.0 + 3.0 + 30.0) / 3.0).abs() < 1e-9);
         assert_eq!((covered.metric, covered.seeds), ("covered", 2));
-        assert!((covered.mean_diff_pts - 2.5).abs() < 1e-9, "{covered:?}");
+        // Seeds 1 and 2 in the covered shares (24 − 20, 86 − 80).
+        assert!((covered.mean_diff_pts - 5.0).abs() < 1e-9, "{covered:?}");
     }
 
     #[test]

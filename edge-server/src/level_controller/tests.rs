@@ -621,7 +621,11 @@ fn a_printed_greedy_plan_on_a_shared_trunk_comes_back_exactly_after_a_cut() {
     // give the plan back.
     let capacity: BTreeMap<LinkId, f64> = c.links.iter().map(|(&l, k)| (l, k.capacity)).collect();
     let water = LevelController::new(cfg, m.fps, c.watchers.clone(), &capacity);
-    assert_ne!(water.levels(), &planned);
+    assert!(
+        water.levels().iter().any(|(u, l)| *l > planned[u]),
+        "water-filling {:?} is nowhere coarser than the plan {planned:?}",
+        water.levels()
+    );
     // The trunk carries a third of its rate for a while: both degrade.
     for i in 0..5 {
         let _ = c.report(trunk, congested(Some(80_000.0)), i * 1_000_000);
@@ -632,8 +636,77 @@ fn a_printed_greedy_plan_on_a_shared_trunk_comes_back_exactly_after_a_cut() {
     // Then quiet minutes: the probes climb until every budget is the
     // capacity again, and the plan's own levels are back.
     for t in (6..300).map(|s| s * 1_000_000) {
-        let _ = c.tick(t);
+        for ch in c.tick(t) {
+            assert!(ch.level >= planned[&ch.uav], "above the plan: {ch:?}");
+        }
     }
     assert_eq!(c.budget(trunk), None);
     assert_eq!(c.levels(), &planned);
+}
+
+#[test]
+fn a_cut_in_one_branch_does_not_re_split_another() {
+    // Watchers 1 and 2 share trunk 10 (250 kB/s); watcher 3 has its own
+    // link. The plan is printed Alg. 2's: watcher 1 (first of two equal
+    // loads) keeps level 1, watcher 2 the finest level that fits the rest,
+    // an uneven split that water-filling over the same links would not make.
+    let p = profile("maritime");
+    let fps = 1.0;
+    let w = |uav, path: Vec<LinkId>| Watcher {
+        uav,
+        path,
+        profile: p.clone(),
+    };
+    let caps = BTreeMap::from([(1, 1e9), (2, 1e9), (10, 250_000.0), (3, 250_000.0)]);
+    let cfg = ControllerConfig::for_deadline(DELTA);
+    let mut c = LevelController::new(
+        cfg,
+        fps,
+        vec![w(1, vec![1, 10]), w(2, vec![2, 10]), w(3, vec![3])],
+        &caps,
+    );
+    let first = p[0].level;
+    let rest = 250_000.0 - p[0].mean_bytes * fps;
+    let second = p
+        .iter()
+        .find(|e| e.mean_bytes * fps <= rest)
+        .expect("a level fits the rest")
+        .level;
+    let planned = BTreeMap::from([(1, first), (2, second), (3, first)]);
+    // As `from_plan` does: the formation's levels are the start and ceiling.
+    c.levels = planned.clone();
+    c.planned = planned.clone();
+    assert!(
+        c.split_now()[&1] > first,
+        "premise: water-filling is coarser"
+    );
+    // Watcher 3's link carries a fifth of its rate, report after report,
+    // for two minutes of probes: only watcher 3 ever changes.
+    let mut t = 0;
+    for s in 0..120u64 {
+        t = s * 1_000_000;
+        let mut changed = c.tick(t);
+        if s % 2 == 0 {
+            changed.extend(c.report(3, congested(Some(50_000.0)), t));
+        }
+        for ch in changed {
+            assert_eq!(ch.uav, 3, "{ch:?} at {t} µs");
+        }
+    }
+    assert!(c.level(3).unwrap() > first);
+    assert_eq!((c.level(1), c.level(2)), (Some(first), Some(second)));
+    // A cut on the trunk re-splits its two watchers (and not watcher 3).
+    for ch in c.report(10, congested(Some(100_000.0)), t + 100_000) {
+        assert_ne!(ch.uav, 3, "{ch:?}");
+    }
+    assert!(c.level(1).unwrap() > first, "{:?}", c.levels());
+    // A congested report at the trunk's full capacity changes nothing.
+    let mut fresh = LevelController::new(
+        ControllerConfig::for_deadline(DELTA),
+        fps,
+        vec![w(1, vec![1, 10])],
+        &caps,
+    );
+    assert!(fresh.report(10, congested(Some(1e6)), 1_000_000).is_empty());
+    assert_eq!(fresh.budget(10), None);
 }

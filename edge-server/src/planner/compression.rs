@@ -22,11 +22,18 @@
 //! kept apart from the printed rule so that `greedy` is Alg. 2 as printed;
 //! docs/planning.md compares the two on the same instances.
 //!
-//! When not even level 100 fits, the watcher sends level 100 anyway and the
-//! target is marked **overloaded**: only the share B / load of its tasks is
+//! Targets of equal best-quality load keep the order of their watchers'
+//! nodes in the layout (a stable sort), and that order decides which of
+//! them the printed rule serves first.
+//!
+//! **Overloaded** (our rule; Alg. 2 does not say what happens when not
+//! even level 100 fits): the watcher sends level 100 anyway and the target
+//! is marked overloaded: only the share B / load of its tasks is
 //! expected to get through, and that share is what the prediction counts.
 //! What is subtracted from its path is what it is expected to carry,
-//! min(load, B), so the links behind it are left at 0, never below.
+//! min(load, B): under the printed rule B is the path's whole residual, so
+//! the link is left at 0, never below; under water-filling B is the
+//! target's share, and the rest stays for the targets after it.
 //!
 //! With [`Levels::Fixed`] (the STBA baselines) every watcher uses one level
 //! and is overloaded whenever it does not fit what is left of its path;
@@ -271,5 +278,65 @@ mod tests {
         )
         .unwrap();
         assert!(!f[0].prediction.overloaded && f[1].prediction.overloaded);
+    }
+
+    #[test]
+    fn an_overloaded_target_takes_only_what_it_carries_and_the_lighter_target_goes_first() {
+        let mut q = crate::planner::tests::test_q();
+        // `tools` at half `maritime`'s bytes: the lighter best-quality load.
+        for e in &mut q.scenarios.get_mut("tools").unwrap().levels {
+            e.mean_bytes /= 2.0;
+        }
+        let (mut layout, mut m) = shared_link();
+        m.targets[1].scenario = "tools".into();
+        m.targets.push(TargetSpec {
+            id: 3,
+            x: 110.0,
+            y: -10.0,
+            scenario: "maritime".into(),
+        });
+        layout.nodes.push(Node {
+            pos: Point::new(110.0, -10.0),
+            parent: Some(0),
+            watch: Some(2),
+        });
+        // 200 kB/s shared: ascending order serves `tools` (node 2, 80.4 kB
+        // at level 1) first, then the first `maritime` (node 1) with the
+        // 119.6 kB/s left; descending order would give node 1 level 1.
+        m.link = LinkModel::Constant {
+            bytes_per_s: 200_000.0,
+        };
+        let p = compression(&layout, &m, &q, Levels::Printed).unwrap();
+        let nodes: Vec<usize> = p.iter().map(|c| c.node).collect();
+        assert_eq!(nodes, [2, 1, 3], "ascending load, ties in node order");
+        assert_eq!(level(&p[0]), 1);
+        assert!(level(&p[1]) > 1 && !p[1].prediction.overloaded, "{p:?}");
+        // Node 3 gets what is left after node 1's load, less than level 100:
+        // overloaded, and what it carries (all of B) leaves the link at 0.
+        let left = 200_000.0 - p[0].prediction.load_bytes_per_s - p[1].prediction.load_bytes_per_s;
+        assert!((p[2].prediction.bandwidth_bytes_per_s - left).abs() < 1e-6);
+        assert!(p[2].prediction.overloaded, "{p:?}");
+        // A fourth target behind it sees 0, not a negative residual (which
+        // subtracting the whole level-100 load would leave).
+        m.targets.push(TargetSpec {
+            id: 4,
+            x: 100.0,
+            y: 10.0,
+            scenario: "maritime".into(),
+        });
+        layout.nodes.push(Node {
+            pos: Point::new(100.0, 10.0),
+            parent: Some(0),
+            watch: Some(3),
+        });
+        let p = compression(&layout, &m, &q, Levels::Printed).unwrap();
+        let last = p.iter().find(|c| c.node == 4).unwrap();
+        assert!(last.prediction.overloaded);
+        assert!(
+            last.prediction.bandwidth_bytes_per_s.abs() < 1e-6,
+            "{:?}",
+            last.prediction
+        );
+        assert_eq!(last.prediction.expected_accomplished_per_s, 0.0);
     }
 }

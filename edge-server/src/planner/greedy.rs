@@ -32,6 +32,13 @@
 //!   tree, with L(t) from Alg. 2 run over the whole formation the candidate
 //!   would make (Ψ ∪ τ_t, or Ψ ∪ τ_par ∪ τ_los): bandwidth is a property of
 //!   the deployed formation, not of one tree.
+//! - L(t) of an overloaded target (not even level 100 fits; see
+//!   [`super::compression`]) is Q(s, 1) − Q(s, 100), as for any target at
+//!   level 100: the paper's L(t) is an accuracy loss, and the share of
+//!   its tasks the link cannot carry is not in it. So Cost_α does not
+//!   charge for an overload, and on shared links the printed Greedy adds
+//!   targets it then predicts to deliver little (docs/planning.md, the
+//!   side-by-side table); the predicted accomplished tasks do count it.
 //! - |V_i − V_{i−1}| is a set difference of positions (a rebuilt TST can
 //!   move relays; a moved relay is a new vertex). σ belongs to every V, so
 //!   the denominator |U| − |V_Ψ ∪ V_{i−1}| counts it ([`cost_alpha`]).

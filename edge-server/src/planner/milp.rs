@@ -39,10 +39,11 @@
 //!   levels Greedy picked, not all 100: every level is one binary per
 //!   target, so this is 11 binaries per target instead of 100
 //!   (`MilpOptions::levels` takes any set, all 100 included). The levels
-//!   Alg. 2 gives the warm-start layout are added, under both rules (as
-//!   printed, the choice `greedy` made; water-filling, the start offered to
-//!   HiGHS), so that Greedy's choice for each target is open to Opt too
-//!   (HiGHS may still reject the start, e.g. where a target is overloaded).
+//!   Alg. 2 gives the warm-start layout (the better of the two Greedy
+//!   formations) are added under both rules: the printed rule's, which are
+//!   `greedy`'s own choice when the start is its formation, and the
+//!   water-filling ones, which are the start offered to HiGHS (HiGHS may
+//!   still reject it, e.g. where a target is overloaded).
 //!
 //! Corrections to the printed model:
 //! 1. its objective sums the accuracy flow *out of* σ, which conservation
@@ -189,8 +190,8 @@ pub fn opt(
             .collect();
     let mut levels = opts.levels.clone();
     levels.extend(warm_levels.values().copied());
-    // The printed Alg. 2's levels on the same layout are offered too, so
-    // the choice `greedy` made for each target is open to Opt.
+    // The printed Alg. 2's levels on the same layout are offered too (when
+    // the start is `greedy`'s formation, its own choice per target).
     levels.extend(
         super::compression::compression(warm, m, q, super::compression::Levels::Printed)?
             .iter()

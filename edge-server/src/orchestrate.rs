@@ -253,12 +253,7 @@ fn emit_plan(f: &Formation, fps: f64, plan_ms: f64, reason: &str) {
     // load (level 100, or the STBA's fixed level) into a link that cannot
     // carry it, and the agents drop what waits past Δ. Said once per plan, so an operator can pick another
     // planner (`greedy-archive` shares links among targets instead).
-    let overloaded: Vec<u32> = f
-        .predictions
-        .iter()
-        .filter(|p| p.overloaded)
-        .map(|p| p.target)
-        .collect();
+    let overloaded = f.declared_overloaded();
     if !overloaded.is_empty() {
         warn!(planner = %f.planner, reason, targets = ?overloaded,
             "the plan declares targets overloaded: their level's load exceeds a link on their path");

@@ -342,6 +342,16 @@ impl Formation {
         out
     }
 
+    /// The targets the planner declared overloaded (their level's load
+    /// exceeds a link on their path).
+    pub fn declared_overloaded(&self) -> BTreeSet<u32> {
+        self.predictions
+            .iter()
+            .filter(|p| p.overloaded)
+            .map(|p| p.target)
+            .collect()
+    }
+
     /// Per-link load against capacity (part of [`Formation::violations`]).
     fn load_violations(
         &self,
@@ -351,12 +361,7 @@ impl Formation {
         out: &mut Vec<FormationError>,
     ) {
         let active = |id: u32| self.active_uav(id);
-        let declared: BTreeSet<u32> = self
-            .predictions
-            .iter()
-            .filter(|p| p.overloaded)
-            .map(|p| p.target)
-            .collect();
+        let declared = self.declared_overloaded();
         // (all load, load of targets not declared overloaded) per sending UAV.
         let mut load: std::collections::BTreeMap<u32, (f64, f64)> = Default::default();
         let mut missing_q = BTreeSet::new();

@@ -102,6 +102,15 @@ fn run(
     out
 }
 
+/// The formation's level per watcher.
+fn watcher_levels(f: &Formation) -> BTreeMap<u32, CompressionLevel> {
+    f.uavs
+        .iter()
+        .filter(|u| u.role == Role::Watch)
+        .filter_map(|u| Some((u.id, u.level?)))
+        .collect()
+}
+
 fn one_watcher() -> LevelController {
     let w = Watcher {
         uav: 1,
@@ -407,12 +416,7 @@ fn the_controller_starts_from_the_plans_levels() {
         let f = plan(PlannerKind::Greedy, &m, &q).unwrap();
         let c =
             LevelController::from_plan(ControllerConfig::for_deadline(DELTA), &f, &m, &q).unwrap();
-        let planned: BTreeMap<u32, CompressionLevel> = f
-            .uavs
-            .iter()
-            .filter(|u| u.role == Role::Watch)
-            .filter_map(|u| Some((u.id, u.level?)))
-            .collect();
+        let planned = watcher_levels(&f);
         assert_eq!(c.levels(), &planned, "seed {seed}");
         compared += planned.len();
     }
@@ -599,12 +603,7 @@ fn a_printed_greedy_plan_on_a_shared_trunk_comes_back_exactly_after_a_cut() {
         (u.x, u.y) = (100.0, 0.0);
     }
     let f = plan(PlannerKind::Greedy, &m, &q).unwrap();
-    let planned: BTreeMap<u32, CompressionLevel> = f
-        .uavs
-        .iter()
-        .filter(|u| u.role == Role::Watch)
-        .filter_map(|u| Some((u.id, u.level?)))
-        .collect();
+    let planned = watcher_levels(&f);
     assert_eq!(planned.len(), 2, "{f:?}");
     let trunk = f
         .uavs

@@ -303,6 +303,44 @@ fn incomplete_watchers_unknown_targets_and_missing_q_are_rejected() {
 }
 
 #[test]
+fn an_active_uav_without_a_next_hop_is_rejected() {
+    // A relay or watcher with no next hop is not linked to anything; the
+    // validator once took it as linked to σ.
+    let (m, mut f) = (mission(), plan());
+    uav(&mut f, 3).next_hop = None;
+    assert_eq!(violations(&f, &m), vec![FormationError::MissingNextHop(3)]);
+    // The relay: its watcher's route now ends nowhere, and only the relay
+    // itself is reported (no link length or load is checked for a link
+    // that does not exist).
+    let mut f = plan();
+    uav(&mut f, 1).next_hop = None;
+    assert_eq!(violations(&f, &m), vec![FormationError::MissingNextHop(1)]);
+    // An idle UAV has no next hop, and that is fine (the base plan's UAV 4).
+    assert_eq!(plan().uavs[3].next_hop, None);
+}
+
+#[test]
+fn a_watcher_level_the_q_table_does_not_hold_is_rejected() {
+    // Level 50 removed from "fragile": UAV 3's load cannot be known, and it
+    // must not count as zero.
+    let (m, f) = (mission(), plan());
+    let mut q = q();
+    let prof = q.scenarios.get_mut("fragile").unwrap();
+    prof.levels.retain(|e| e.level.get() != 50);
+    assert_eq!(
+        f.violations(&m, &q, OverloadPolicy::Strict),
+        vec![FormationError::LevelNotInQ {
+            uav: 3,
+            target: 2,
+            level: 50,
+            scenario: "fragile".into(),
+        }]
+    );
+    // With level 50 present again the same plan is valid.
+    assert_eq!(f.violations(&m, &self::q(), OverloadPolicy::Strict), vec![]);
+}
+
+#[test]
 fn every_violation_is_listed_not_only_the_first() {
     let (mut m, mut f) = (mission(), plan());
     m.uavs[1].energy_j = 100.0;

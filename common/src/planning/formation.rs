@@ -98,6 +98,8 @@ pub enum FormationError {
     DuplicateUav(u32),
     #[error("UAV {uav}: next hop {hop} is not an active UAV of the plan")]
     BadNextHop { uav: u32, hop: u32 },
+    #[error("UAV {0} has a role but no next hop (a relay or watcher must send to a UAV or to σ)")]
+    MissingNextHop(u32),
     #[error("UAV {0}: next hops loop and never reach σ")]
     Cycle(u32),
     #[error("UAV {uav}: link of {dist:.2} m to its next hop exceeds r_com = {r_com} m")]
@@ -124,6 +126,16 @@ pub enum FormationError {
          because of targets the planner declared overloaded"
     )]
     DeclaredOverload { uav: u32, load: f64, capacity: f64 },
+    #[error(
+        "UAV {uav} sends target {target} at level {level}, which the Q table does not hold \
+         for scenario {scenario:?}"
+    )]
+    LevelNotInQ {
+        uav: u32,
+        target: u32,
+        level: u32,
+        scenario: String,
+    },
     #[error("scenario {0:?} is not in the Q table")]
     NoQ(String),
     #[error("the plan's {field} ({plan}) is not the mission's ({mission})")]
@@ -188,11 +200,13 @@ impl Formation {
     }
 
     /// Every way the plan breaks its mission, in a stable order: fleet
-    /// membership and duplicates; per active UAV its next hop, link length
+    /// membership and duplicates; per active UAV its next hop (present and
+    /// an active UAV or σ), link length
     /// (r_com), route to σ (cycles), energy, and for watchers the target,
     /// r_sens and distinctness; then per-link load against capacity, where
     /// each watcher's load (fps × Q's mean bytes at its level) flows over
-    /// every link to σ, including the load of declared-overloaded targets
+    /// every link to σ (a level the Q table does not hold is
+    /// [`FormationError::LevelNotInQ`], never zero load), including the load of declared-overloaded targets
     /// (reported as [`FormationError::DeclaredOverload`] when nothing else
     /// overloads the link).
     pub fn violations(
@@ -215,13 +229,14 @@ impl Formation {
         let mut watched = BTreeSet::new();
         for u in self.active_uavs() {
             match u.next_hop {
+                None => out.push(FormationError::MissingNextHop(u.id)),
                 Some(NextHop::Uav(p)) if active(p).is_none() => {
                     out.push(FormationError::BadNextHop { uav: u.id, hop: p });
                 }
-                hop => {
+                Some(hop) => {
                     let hop_pos = match hop {
-                        Some(NextHop::Uav(p)) => active(p).map_or(m.edge, UavPlan::pos),
-                        _ => m.edge,
+                        NextHop::Uav(p) => active(p).map_or(m.edge, UavPlan::pos),
+                        NextHop::Edge => m.edge,
                     };
                     let d = u.pos().dist(hop_pos);
                     if d > m.r_com + 1e-6 {
@@ -378,12 +393,16 @@ impl Formation {
                 }
                 continue;
             };
-            let bytes = prof
-                .levels
-                .iter()
-                .find(|e| e.level == l)
-                .map_or(0.0, |e| e.mean_bytes)
-                * m.fps;
+            let Some(entry) = prof.levels.iter().find(|e| e.level == l) else {
+                out.push(FormationError::LevelNotInQ {
+                    uav: u.id,
+                    target: t,
+                    level: u32::from(l.get()),
+                    scenario: scen.clone(),
+                });
+                continue;
+            };
+            let bytes = entry.mean_bytes * m.fps;
             let undeclared = if declared.contains(&t) { 0.0 } else { bytes };
             let mut at = u;
             for _ in 0..=self.uavs.len() {
@@ -403,7 +422,8 @@ impl Formation {
             let Some(u) = active(id) else { continue };
             let hop_pos = match u.next_hop {
                 Some(NextHop::Uav(p)) => active(p).map_or(m.edge, UavPlan::pos),
-                _ => m.edge,
+                Some(NextHop::Edge) => m.edge,
+                None => continue, // no link at all: reported as `MissingNextHop`
             };
             let d = u.pos().dist(hop_pos);
             if d > m.r_com + 1e-6 {

@@ -233,6 +233,42 @@ fn the_bound_skips_candidates_and_changes_nothing() {
     );
 }
 
+#[test]
+fn alpha_weighs_opts_accuracy_against_its_distance_cost() {
+    // One target; β = 0, so covering it earns only α·fps·Q and costs
+    // η·(distance of each occupied position from σ). α = 0 or a tiny α
+    // must leave it uncovered, the mission's α must cover it: α is in
+    // Opt's objective and decides the trade (`milp` module doc).
+    let q = test_q();
+    let mut m = small_mission(1, 6);
+    m.targets.truncate(1);
+    let opts = milp::MilpOptions {
+        beta: 0.0,
+        time_limit: std::time::Duration::from_secs(10),
+        ..milp::MilpOptions::default()
+    };
+    let covered = |alpha: f64| {
+        let mut m = m.clone();
+        m.alpha = alpha;
+        let o = plan_with(PlannerKind::Opt, &m, &q, &opts).unwrap();
+        o.validate(&m, &q).unwrap();
+        (
+            o.predictions.iter().filter(|p| p.covered).count(),
+            o.expected_accomplished_per_s,
+        )
+    };
+    assert_eq!(covered(0.0).0, 0, "α = 0: accuracy is worth nothing");
+    assert_eq!(covered(1e-9).0, 0, "α·fps·Q below η·distance");
+    let (n, accomplished) = covered(0.5);
+    assert_eq!(n, 1, "the mission's α covers the target");
+    let g = plan(PlannerKind::Greedy, &m, &q).unwrap();
+    assert!(
+        accomplished >= g.expected_accomplished_per_s - 1e-6,
+        "α > 0 maximises accuracy: opt {accomplished} < greedy {}",
+        g.expected_accomplished_per_s
+    );
+}
+
 /// A small instance: σ and four targets inside 100 × 100 m.
 fn small_mission(seed: u64, uavs: usize) -> Mission {
     let mut m = Mission::random(seed, uavs, 4, &scen());

@@ -171,6 +171,10 @@ impl UplinkPolicy {
             return Next::Drop(w.task, DropReason::Expired);
         }
         if self.hopeless_drop {
+            // Judge at the rate of the last window before now, not of the
+            // last send (after an idle spell the window is empty: unknown),
+            // as the ns-3 senders' meter does.
+            self.meter.expire(now_us);
             let slack = w.deadline_us.saturating_sub(now_us);
             let bytes = w.task.frame.len().saturating_add(ahead_bytes as usize);
             if let Some(need) = self.meter.transfer_us(bytes) {
@@ -412,6 +416,24 @@ mod tests {
         off.sent(100_000, 0, 100_000);
         off.push(task(3, 100_000, 50_000), 100_000);
         assert_eq!(sends(&mut off, 160_000), vec![(3, None)]);
+    }
+
+    #[test]
+    fn a_rate_older_than_the_window_judges_nothing() {
+        let mut p = UplinkPolicy::new(DELTA, 8, true);
+        // 1 MB/s measured over [0, 100 ms]; a 500 kB task would need 500 ms
+        // of its 100 ms slack at that rate.
+        p.sent(100_000, 0, 100_000);
+        p.push(task(1, 150_000, 500_000), 150_000);
+        assert_eq!(
+            sends(&mut p, 150_000),
+            vec![(1, Some(DropReason::Hopeless))]
+        );
+        // Three seconds later that measurement is out of the window: the
+        // rate is unknown and the same task is sent.
+        let later = 100_000 + WINDOW_US + 1_000_000;
+        p.push(task(2, later, 500_000), later);
+        assert_eq!(sends(&mut p, later), vec![(2, None)]);
     }
 
     #[test]

@@ -4,8 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use a2uav_common::daemon;
-use a2uav_edge::config::{ServeConfig, ServeSettings};
-use anyhow::Context;
+use a2uav_edge::config::ServeSettings;
 use clap::{Parser, Subcommand};
 
 mod cmd;
@@ -113,42 +112,7 @@ fn main() -> ExitCode {
                 config,
                 settings,
                 mission,
-            } => {
-                let settings = merged_settings(config.as_ref(), settings)?;
-                let mut cfg = ServeConfig::resolve(settings.clone(), default_model())?;
-                cfg.open_record(settings.record.as_deref())?;
-                let plan = match mission.mission.clone() {
-                    Some(p) => Some(mission_serve(mission, &p, &settings)?),
-                    None => None,
-                };
-                let rt = tokio::runtime::Builder::new_multi_thread()
-                    .worker_threads(2)
-                    .enable_all()
-                    .build()
-                    .context("starting the async runtime")?;
-                let report = rt.block_on(async {
-                    let reports = report_on_sigusr1().await;
-                    match plan {
-                        Some(p) => {
-                            a2uav_edge::orchestrate::run(p, cfg, daemon::shutdown_signal(), reports)
-                                .await
-                                .map_err(anyhow::Error::from)
-                        }
-                        None => {
-                            let shared = a2uav_edge::config::Shared::for_config(&cfg);
-                            a2uav_edge::serve::run(cfg, shared, daemon::shutdown_signal(), reports)
-                                .await
-                                .map_err(anyhow::Error::from)
-                        }
-                    }
-                })?;
-                // The last handle on the record goes: SQLite closes it and
-                // checkpoints the WAL into the file.
-                a2uav_edge::record::stop_recording_events();
-                eprint!("{}", report.table());
-                a2uav_common::events::emit("report", serde_json::to_value(&report)?);
-                Ok(())
-            }
+            } => serve_command(config, settings, mission),
             Command::Analyze(a) => analyze(a),
             Command::Q { command } => q_command(command),
             Command::Plan(a) => plan_command(a),
@@ -156,32 +120,8 @@ fn main() -> ExitCode {
             Command::Evaluate(a) => evaluate_command(a),
             Command::Certs { command } => certs_command(command),
             Command::Mission { command, socket } => mission_command(command, socket),
-            Command::Report { db, json } => {
-                let recorded = a2uav_edge::record::read(&db)?;
-                if json {
-                    println!("{}", serde_json::to_string_pretty(&recorded)?);
-                } else {
-                    print!("{}", recorded.table());
-                }
-                Ok(())
-            }
-            Command::Validate { config, settings } => {
-                let cfg = serve_config(config.as_ref(), settings)?;
-                let clf = a2uav_edge::classifier::Classifier::load(&cfg.model, 1)?;
-                let used: Vec<&str> = clf.providers().iter().map(|p| p.name()).collect();
-                println!(
-                    "configuration OK: model {} ({} classes, input {}) on {}, Δ = {} ms",
-                    clf.spec().name,
-                    clf.labels().len(),
-                    clf.spec().input_size,
-                    used.join(" > "),
-                    cfg.deadline_us / 1000
-                );
-                for (p, why) in &clf.providers().skipped {
-                    println!("  execution provider {} skipped: {why}", p.name());
-                }
-                Ok(())
-            }
+            Command::Report { db, json } => report_command(&db, json),
+            Command::Validate { config, settings } => validate_command(config, settings),
         }
     })();
     match result {

@@ -7,7 +7,9 @@ pub(crate) mod evaluate;
 pub(crate) mod mission;
 pub(crate) mod plan;
 pub(crate) mod push;
+pub(crate) mod report;
 pub(crate) mod serve;
+pub(crate) mod validate;
 
 pub(crate) use analyze::*;
 pub(crate) use certs::*;
@@ -15,6 +17,8 @@ pub(crate) use evaluate::*;
 pub(crate) use mission::*;
 pub(crate) use plan::*;
 pub(crate) use push::*;
+pub(crate) use report::*;
 pub(crate) use serve::*;
+pub(crate) use validate::*;
 
 pub(crate) use a2uav_edge::config::{ServeConfig, ServeSettings};

@@ -1,6 +1,10 @@
-//! `a2uav-edge serve` (and `validate`): settings, the `--mission` options, the MAVLink control link.
+//! `a2uav-edge serve`: settings (also used by `validate`), the `--mission`
+//! options, the MAVLink control link, and the daemon's run.
 
 use std::path::PathBuf;
+
+use a2uav_common::daemon;
+use anyhow::Context;
 
 use super::*;
 
@@ -229,4 +233,46 @@ pub(crate) async fn report_on_sigusr1() -> tokio::sync::mpsc::Receiver<()> {
         });
     }
     rx
+}
+
+/// `serve`: the daemon. With `--mission` it plans, pushes and re-plans
+/// (`orchestrate`); without, it classifies what arrives (`serve::run`).
+/// On exit (SIGTERM, SIGINT) it prints and emits the run's report.
+pub(crate) fn serve_command(
+    config: Option<PathBuf>,
+    settings: ServeSettings,
+    mission: MissionArgs,
+) -> anyhow::Result<()> {
+    let settings = merged_settings(config.as_ref(), settings)?;
+    let mut cfg = ServeConfig::resolve(settings.clone(), default_model())?;
+    cfg.open_record(settings.record.as_deref())?;
+    let plan = match mission.mission.clone() {
+        Some(p) => Some(mission_serve(mission, &p, &settings)?),
+        None => None,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let report = rt.block_on(async {
+        let reports = report_on_sigusr1().await;
+        match plan {
+            Some(p) => a2uav_edge::orchestrate::run(p, cfg, daemon::shutdown_signal(), reports)
+                .await
+                .map_err(anyhow::Error::from),
+            None => {
+                let shared = a2uav_edge::config::Shared::for_config(&cfg);
+                a2uav_edge::serve::run(cfg, shared, daemon::shutdown_signal(), reports)
+                    .await
+                    .map_err(anyhow::Error::from)
+            }
+        }
+    })?;
+    // The last handle on the record goes: SQLite closes it and
+    // checkpoints the WAL into the file.
+    a2uav_edge::record::stop_recording_events();
+    eprint!("{}", report.table());
+    a2uav_common::events::emit("report", serde_json::to_value(&report)?);
+    Ok(())
 }

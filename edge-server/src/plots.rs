@@ -500,6 +500,111 @@ fn draw_times<DB: DrawingBackend>(
     Ok(())
 }
 
+/// A bar of the sweep figure (categorical x): planner index, x extent,
+/// height (%).
+#[derive(Clone, Debug, PartialEq)]
+struct Bar {
+    planner: usize,
+    x0: f64,
+    x1: f64,
+    top: f64,
+}
+
+/// A 95 % interval whisker, clipped to [0, 100] %.
+#[derive(Clone, Debug, PartialEq)]
+struct Whisker {
+    planner: usize,
+    x: f64,
+    lo: f64,
+    mean: f64,
+    hi: f64,
+}
+
+/// The paper's upper bound over one bar (or one line's point).
+#[derive(Clone, Debug, PartialEq)]
+struct Tick {
+    planner: usize,
+    x0: f64,
+    x1: f64,
+    y: f64,
+}
+
+/// What a sweep figure draws, computed apart from the drawing so that a
+/// test can check it.
+#[derive(Debug, Default)]
+struct Marks {
+    bars: Vec<Bar>,
+    whiskers: Vec<Whisker>,
+    ticks: Vec<Tick>,
+}
+
+/// The marks of one metric's figure: per planner (index into `planners`)
+/// a bar per category (categorical sweeps: planner i's bar in the i-th
+/// slot of its group, groups 0.8 wide) or a line point, each with its
+/// whisker, and for the paper's metric a tick at each bar's own upper
+/// bound (planners cover different targets, so a mean over planners could
+/// sit below a bar). Rows with no value (NaN) draw nothing.
+fn sweep_marks(
+    rows: &[crate::evaluation::sweeps::Row],
+    metric: Metric,
+    planners: &[&str],
+    xpos: &dyn Fn(&crate::evaluation::sweeps::Row) -> f64,
+    categorical: bool,
+    (lo, hi): (f64, f64),
+) -> Marks {
+    let value = |r: &crate::evaluation::sweeps::Row| match metric {
+        Metric::AllTargets => (r.accomplished_pct, r.ci95),
+        Metric::CoveredTargets => (r.covered_pct, r.covered_ci95),
+    };
+    let width = 0.8 / planners.len().max(1) as f64;
+    // The centre of planner i's bar in its group.
+    let bar_x =
+        |i: usize, r: &crate::evaluation::sweeps::Row| xpos(r) - 0.4 + width * (i as f64 + 0.5);
+    let mut marks = Marks::default();
+    for (i, p) in planners.iter().enumerate() {
+        for r in rows
+            .iter()
+            .filter(|r| r.planner == *p && value(r).0.is_finite())
+        {
+            let (m, h) = value(r);
+            let h = if h.is_finite() { h } else { 0.0 };
+            let x = if categorical { bar_x(i, r) } else { r.x };
+            if categorical {
+                marks.bars.push(Bar {
+                    planner: i,
+                    x0: x - width * 0.45,
+                    x1: x + width * 0.45,
+                    top: m,
+                });
+            }
+            marks.whiskers.push(Whisker {
+                planner: i,
+                x,
+                lo: (m - h).max(0.0),
+                mean: m,
+                hi: (m + h).min(100.0),
+            });
+            if metric == Metric::CoveredTargets
+                && r.upper_bound_pct.is_finite()
+                && r.covered_seeds > 0
+            {
+                let w = if categorical {
+                    width * 0.45
+                } else {
+                    (hi - lo).max(1.0) * 0.01
+                };
+                marks.ticks.push(Tick {
+                    planner: i,
+                    x0: x - w,
+                    x1: x + w,
+                    y: r.upper_bound_pct.min(100.0),
+                });
+            }
+        }
+    }
+    marks
+}
+
 fn draw_sweep<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     rows: &[crate::evaluation::sweeps::Row],
@@ -512,10 +617,6 @@ fn draw_sweep<DB: DrawingBackend>(
     let (w, _) = root.dim_in_pixel();
     let (plot, side) = root.split_horizontally(w.saturating_sub(LEGEND_W));
     let mut legend: Vec<(String, Swatch)> = Vec::new();
-    let value = |r: &crate::evaluation::sweeps::Row| match metric {
-        Metric::AllTargets => (r.accomplished_pct, r.ci95),
-        Metric::CoveredTargets => (r.covered_pct, r.covered_ci95),
-    };
     let mut planners: Vec<&str> = rows.iter().map(|r| r.planner.as_str()).collect();
     planners.sort_unstable();
     planners.dedup();
@@ -580,72 +681,57 @@ fn draw_sweep<DB: DrawingBackend>(
         .x_labels(if categorical { cats.len() * 4 + 1 } else { 10 })
         .draw()
         .map_err(|e| err(&e))?;
-    let n = planners.len().max(1) as f64;
-    let width = 0.8 / n;
-    // The centre of planner i's bar in its group.
-    let bar_x =
-        |i: usize, r: &crate::evaluation::sweeps::Row| xpos(r) - 0.4 + width * (i as f64 + 0.5);
+    let marks = sweep_marks(rows, metric, &planners, &xpos, categorical, (lo, hi));
     for (i, p) in planners.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
-        let pts: Vec<&crate::evaluation::sweeps::Row> = rows
-            .iter()
-            .filter(|r| r.planner == *p && value(r).0.is_finite())
-            .collect();
+        let mine = |planner: usize| planner == i;
         if categorical {
             chart
-                .draw_series(pts.iter().map(|r| {
-                    let x = bar_x(i, r);
-                    Rectangle::new(
-                        [(x - width * 0.45, 0.0), (x + width * 0.45, value(r).0)],
-                        color.filled(),
-                    )
-                }))
+                .draw_series(
+                    marks
+                        .bars
+                        .iter()
+                        .filter(|b| mine(b.planner))
+                        .map(|b| Rectangle::new([(b.x0, 0.0), (b.x1, b.top)], color.filled())),
+                )
                 .map_err(|e| err(&e))?;
             legend.push((p.to_string(), Swatch::Bar(color)));
         } else {
             chart
                 .draw_series(LineSeries::new(
-                    pts.iter().map(|r| (r.x, value(r).0)),
+                    marks
+                        .whiskers
+                        .iter()
+                        .filter(|w| mine(w.planner))
+                        .map(|w| (w.x, w.mean)),
                     color.stroke_width(2),
                 ))
                 .map_err(|e| err(&e))?;
             legend.push((p.to_string(), Swatch::Line(color)));
         }
+        let style = if categorical {
+            BLACK.stroke_width(1)
+        } else {
+            color.stroke_width(1)
+        };
         chart
-            .draw_series(pts.iter().map(|r| {
-                let (m, h) = value(r);
-                let x = if categorical { bar_x(i, r) } else { r.x };
-                let h = if h.is_finite() { h } else { 0.0 };
-                let style = if categorical {
-                    BLACK.stroke_width(1)
-                } else {
-                    color.stroke_width(1)
-                };
-                ErrorBar::new_vertical(x, (m - h).max(0.0), m, (m + h).min(100.0), style, 6)
-            }))
+            .draw_series(
+                marks
+                    .whiskers
+                    .iter()
+                    .filter(|w| mine(w.planner))
+                    .map(|w| ErrorBar::new_vertical(w.x, w.lo, w.mean, w.hi, style, 6)),
+            )
             .map_err(|e| err(&e))?;
     }
     if metric == Metric::CoveredTargets {
-        // The paper's upper bound: the model's accuracy on the same tasks'
-        // images uncompressed, no latency. Planners cover different targets,
-        // so each bar (each line's point) gets its own bound, drawn as a
-        // black tick over it: a mean over planners could sit below a bar.
-        for (i, p) in planners.iter().enumerate() {
-            let ticks: Vec<PathElement<(f64, f64)>> = rows
-                .iter()
-                .filter(|r| r.planner == *p && r.upper_bound_pct.is_finite() && r.covered_seeds > 0)
-                .map(|r| {
-                    let (x, w) = if categorical {
-                        (bar_x(i, r), width * 0.45)
-                    } else {
-                        (r.x, (hi - lo).max(1.0) * 0.01)
-                    };
-                    let y = r.upper_bound_pct.min(100.0);
-                    PathElement::new(vec![(x - w, y), (x + w, y)], BLACK.stroke_width(2))
-                })
-                .collect();
-            chart.draw_series(ticks).map_err(|e| err(&e))?;
-        }
+        chart
+            .draw_series(
+                marks.ticks.iter().map(|t| {
+                    PathElement::new(vec![(t.x0, t.y), (t.x1, t.y)], BLACK.stroke_width(2))
+                }),
+            )
+            .map_err(|e| err(&e))?;
         legend.push((
             "upper bound per planner (its covered tasks)".to_string(),
             Swatch::Line(BLACK),
@@ -679,6 +765,7 @@ mod tests {
             covered_seeds: 4,
             upper_bound_pct: 97.0,
             plan_ms: 1.0,
+            geometry: None,
         }
     }
 
@@ -717,6 +804,70 @@ mod tests {
             );
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Grouped bars, one slot per planner; whiskers clipped at 0 and
+    /// 100 %; each bar's own bound tick over it; a NaN row draws nothing.
+    #[test]
+    fn bars_group_by_planner_whiskers_clip_and_each_bar_has_its_bound() {
+        let mut rows = vec![
+            row("maritime-wide", 0.0, "greedy", 96.0),
+            row("maritime-wide", 0.0, "stba-m", 4.0),
+            row("wildlife-wide", 1.0, "greedy", 50.0),
+            row("wildlife-wide", 1.0, "stba-m", f64::NAN),
+        ];
+        // covered: 96 ± 8 and 4 ± 8; bounds 97 and 60.
+        rows[1].upper_bound_pct = 60.0;
+        rows[0].upper_bound_pct = 101.0; // clipped to the axis
+        let planners = ["greedy", "stba-m"];
+        let xpos = |r: &Row| r.x;
+        let m = sweep_marks(
+            &rows,
+            Metric::CoveredTargets,
+            &planners,
+            &xpos,
+            true,
+            (0.0, 1.0),
+        );
+        // Three bars: the NaN row has none. Width 0.8 / 2 planners.
+        assert_eq!(m.bars.len(), 3);
+        let greedy0 = &m.bars[0];
+        let stba0 = &m.bars[2];
+        assert_eq!((greedy0.planner, stba0.planner), (0, 1));
+        assert!((greedy0.x0 - (-0.4 + 0.2 - 0.18)).abs() < 1e-12);
+        assert!((stba0.x0 - (0.2 - 0.18 + 0.0)).abs() < 1e-12 && stba0.x0 > greedy0.x1);
+        assert_eq!((greedy0.top, stba0.top), (96.0, 4.0));
+        // Whiskers clip: 96 + 8 and 4 − 8.
+        assert_eq!((m.whiskers[0].lo, m.whiskers[0].hi), (88.0, 100.0));
+        assert_eq!((m.whiskers[2].lo, m.whiskers[2].hi), (0.0, 12.0));
+        // Each bar's own bound, over the bar itself.
+        assert_eq!(m.ticks.len(), 3);
+        assert_eq!(m.ticks[0].y, 100.0);
+        let t = m.ticks.iter().find(|t| t.planner == 1).unwrap();
+        assert_eq!((t.y, t.x0, t.x1), (60.0, stba0.x0, stba0.x1));
+        // The coverage-aware metric has no bound ticks and its own values.
+        let all = sweep_marks(
+            &rows,
+            Metric::AllTargets,
+            &planners,
+            &xpos,
+            true,
+            (0.0, 1.0),
+        );
+        assert!(all.ticks.is_empty());
+        assert_eq!(all.bars[0].top, 48.0);
+        assert_eq!((all.whiskers[0].lo, all.whiskers[0].hi), (43.0, 53.0));
+        // Lines (numeric x) draw no bars, only points with whiskers.
+        let lines = sweep_marks(
+            &rows,
+            Metric::AllTargets,
+            &planners,
+            &xpos,
+            false,
+            (0.0, 1.0),
+        );
+        assert!(lines.bars.is_empty());
+        assert_eq!(lines.whiskers[0].x, 0.0);
     }
 
     #[test]

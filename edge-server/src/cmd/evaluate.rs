@@ -394,8 +394,13 @@ fn figures(
         Some(f) if sweep != "f" => format!("{x}   ({})", f.caption()),
         _ => x.to_string(),
     };
+    // And where its targets were (`--geometry`), when the CSV says.
+    let title = match rows.first().and_then(|r| r.geometry) {
+        Some(g) => format!("{title}; {} geometry", g.name()),
+        None => title.to_string(),
+    };
     if !rows.is_empty() {
-        for p in a2uav_edge::plots::sweep_plot(rows, title, &x, &out.join(sweep))
+        for p in a2uav_edge::plots::sweep_plot(rows, &title, &x, &out.join(sweep))
             .map_err(anyhow::Error::msg)?
         {
             println!("wrote {}", p.display());
@@ -651,6 +656,7 @@ fn failure_command(
                 covered_seeds: s.seeds,
                 upper_bound_pct: f64::NAN,
                 plan_ms: 0.0,
+                geometry: Some(a.geometry),
             })
         })
         .collect();

@@ -200,6 +200,7 @@ mod tests {
             tasks: 10,
             delivered: 10,
             sim_wall_ms: 1,
+            geometry: None,
         }
     }
 

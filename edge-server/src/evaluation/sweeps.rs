@@ -78,17 +78,38 @@ pub enum Geometry {
     /// most targets of a small fleet are out of reach.
     Paper,
     /// Within reach: each target uniform over the half-disc around σ of
-    /// radius r_com × (UAVs / targets), so the fleet can reach every target
-    /// on its own share of UAVs, and the paper's absolute levels (where
-    /// every target is watched) can be compared.
+    /// radius r_com × ⌊UAVs / targets⌋ (at least r_com). A target at
+    /// distance d needs ⌈d / r_com⌉ UAVs (a watcher and the relays between
+    /// it and σ), so every target is reachable on the whole number of UAVs
+    /// that is its share of the fleet, and the paper's absolute levels
+    /// (where every target is watched) can be compared.
     Reachable,
+}
+
+impl Geometry {
+    /// The name `--geometry` takes, written in CSVs and figure titles.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Reachable => "reachable",
+        }
+    }
+
+    /// The geometry a CSV names (`None` for any other text).
+    pub fn from_name(s: &str) -> Option<Self> {
+        [Self::Paper, Self::Reachable]
+            .into_iter()
+            .find(|g| g.name() == s)
+    }
 }
 
 /// Moves `m`'s targets into reach ([`Geometry::Reachable`]), seeded.
 pub fn place_reachable(m: &mut Mission, seed: u64) {
     use rand::{Rng, SeedableRng};
-    let share = (m.uavs.len() as f64 / m.targets.len().max(1) as f64).max(1.0);
-    let radius = m.r_com * share;
+    // Whole UAVs: with 20 UAVs for 6 targets a target gets 3, which reach
+    // 3 r_com, not 3.33 r_com.
+    let share = (m.uavs.len() / m.targets.len().max(1)).max(1);
+    let radius = m.r_com * share as f64;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0000_0000_0001);
     let (w, h) = (m.area[0], m.area[1]);
     for t in &mut m.targets {
@@ -142,6 +163,10 @@ pub struct RunResult {
     pub delivered: usize,
     /// ns-3 wall time, summed over the simulations of `deltas_s`.
     pub sim_wall_ms: u64,
+    /// Where the targets were placed; `None` in results written before
+    /// the field.
+    #[serde(default)]
+    pub geometry: Option<Geometry>,
 }
 
 impl RunResult {
@@ -251,8 +276,10 @@ fn deadline_scenario(all: &[String]) -> Result<String, String> {
 }
 
 /// Bumped whenever the meaning of a cached [`RunResult`] changes in a way
-/// the other key inputs do not capture.
-pub(crate) const RUN_SCHEMA: u32 = 5;
+/// the other key inputs do not capture, or its fields change (6: it
+/// records its geometry; also refuses job files written before the drop
+/// rule's parameters joined `NetParams`).
+pub(crate) const RUN_SCHEMA: u32 = 6;
 
 pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};
@@ -465,6 +492,7 @@ pub fn run_one(
         tasks,
         delivered,
         sim_wall_ms: wall,
+        geometry: Some(o.geometry),
     };
     if let Some(dir) = cache.parent() {
         let _ = std::fs::create_dir_all(dir);
@@ -554,6 +582,9 @@ pub struct Row {
     /// Mean over those seeds of the paper's upper bound.
     pub upper_bound_pct: f64,
     pub plan_ms: f64,
+    /// Where the targets were placed (`None`: a CSV written before the
+    /// `geometry` column, or runs that did not all say the same).
+    pub geometry: Option<Geometry>,
 }
 
 /// Rows for the sweep's figure: Δ = 0.1 s except sweep `b`, which has a
@@ -572,6 +603,9 @@ pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
     let mut rows = Vec::new();
     for ((sweep, planner, _), rs) in groups {
         let i = &rs[0].instance;
+        let geometry = rs[0]
+            .geometry
+            .filter(|g| rs.iter().all(|r| r.geometry == Some(*g)));
         let plan: Vec<f64> = rs.iter().map(|r| r.plan_ms).collect();
         for d in scored_deltas(&sweep) {
             let v: Vec<f64> = rs
@@ -608,6 +642,7 @@ pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
                 covered_seeds: cov.len(),
                 upper_bound_pct: ub,
                 plan_ms: mean_ci95(&plan).0,
+                geometry,
             });
         }
     }
@@ -621,11 +656,11 @@ pub fn aggregate(results: &[RunResult]) -> Vec<Row> {
 
 pub fn to_csv(rows: &[Row]) -> String {
     let mut s = String::from(
-        "sweep,x,label,planner,delta_s,psi,uavs,targets,seeds,accomplished_pct,ci95,plan_ms,covered_pct,covered_ci95,covered_seeds,upper_bound_pct\n",
+        "sweep,x,label,planner,delta_s,psi,uavs,targets,seeds,accomplished_pct,ci95,plan_ms,covered_pct,covered_ci95,covered_seeds,upper_bound_pct,geometry\n",
     );
     for r in rows {
         s += &format!(
-            "{},{},\"{}\",{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3}\n",
+            "{},{},\"{}\",{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{:.3},{}\n",
             r.sweep,
             r.x,
             r.label,
@@ -641,20 +676,25 @@ pub fn to_csv(rows: &[Row]) -> String {
             r.covered_pct,
             r.covered_ci95,
             r.covered_seeds,
-            r.upper_bound_pct
+            r.upper_bound_pct,
+            r.geometry.map_or("", Geometry::name)
         );
     }
     s
 }
 
 /// Rows back from [`to_csv`]'s text (`evaluate --replot`); an error names
-/// the line and the field.
+/// the line and the field. CSVs written before the `geometry` column (16
+/// fields) are read with no geometry.
 pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
     const HEAD: &str = "sweep,x,label,planner,delta_s,psi,uavs,targets,seeds,accomplished_pct,ci95,plan_ms,covered_pct,covered_ci95,covered_seeds,upper_bound_pct";
     let mut lines = text.lines();
-    if lines.next().map(str::trim) != Some(HEAD) {
-        return Err(format!("line 1: expected the header {HEAD:?}"));
-    }
+    let with_geometry = match lines.next().map(str::trim) {
+        Some(h) if h == HEAD => false,
+        Some(h) if h.strip_prefix(HEAD) == Some(",geometry") => true,
+        _ => return Err(format!("line 1: expected the header {HEAD:?},geometry")),
+    };
+    let (fields, tail_len) = if with_geometry { (17, 14) } else { (16, 13) };
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let n = i + 2;
@@ -667,8 +707,8 @@ pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
             .ok_or_else(|| format!("line {n}: the label's quote is not closed"))?;
         let head: Vec<&str> = head.split(',').collect();
         let tail: Vec<&str> = tail.split(',').collect();
-        if head.len() != 2 || tail.len() != 13 {
-            return Err(format!("line {n}: expected 16 fields"));
+        if head.len() != 2 || tail.len() != tail_len {
+            return Err(format!("line {n}: expected {fields} fields"));
         }
         let f = |name: &str, v: &str| -> Result<f64, String> {
             v.parse::<f64>()
@@ -695,6 +735,12 @@ pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
             covered_ci95: f("covered_ci95", tail[10])?,
             covered_seeds: u("covered_seeds", tail[11])?,
             upper_bound_pct: f("upper_bound_pct", tail[12])?,
+            geometry: match tail.get(13) {
+                None | Some(&"") => None,
+                Some(g) => Some(Geometry::from_name(g).ok_or_else(|| {
+                    format!("line {n}: field `geometry`: expected paper or reachable, got {g:?}")
+                })?),
+            },
         });
     }
     Ok(rows)
@@ -725,6 +771,7 @@ mod tests {
             covered_seeds: 11,
             upper_bound_pct: 96.7,
             plan_ms: 0.25,
+            geometry: Some(Geometry::Reachable),
         };
         let text = to_csv(std::slice::from_ref(&row));
         let back = from_csv(&text).unwrap();
@@ -743,6 +790,16 @@ mod tests {
             (b.accomplished_pct, b.covered_pct, b.upper_bound_pct),
             (35.432, 76.0, 96.7)
         );
+        assert_eq!(b.geometry, Some(Geometry::Reachable));
+        // A CSV written before the geometry column reads without one.
+        let old = text
+            .replace(",geometry\n", "\n")
+            .replace(",reachable\n", "\n");
+        assert_eq!(from_csv(&old).unwrap()[0].geometry, None);
+        assert_eq!(
+            from_csv(&text.replace(",reachable\n", ",nearby\n")).unwrap_err(),
+            "line 2: field `geometry`: expected paper or reachable, got \"nearby\""
+        );
         let bad = text.replace(",20,4,12,", ",20,four,12,");
         assert_eq!(
             from_csv(&bad).unwrap_err(),
@@ -754,7 +811,7 @@ mod tests {
                 .starts_with("line 1: expected the header")
         );
         let short = text.replace(",11,96.700", "");
-        assert_eq!(from_csv(&short).unwrap_err(), "line 2: expected 16 fields");
+        assert_eq!(from_csv(&short).unwrap_err(), "line 2: expected 17 fields");
     }
 
     fn opts() -> SweepOptions {
@@ -797,6 +854,19 @@ mod tests {
             if seed == 1 {
                 assert!(far, "seed 1 of the paper geometry has a far target");
             }
+            // 20 UAVs for 6 targets: 3 whole UAVs each, so within 3 r_com
+            // (not 3.33 r_com, which a 3-UAV chain cannot span).
+            let mut m = Mission::random(seed, 20, 6, &scen);
+            place_reachable(&mut m, seed);
+            let farthest = m
+                .targets
+                .iter()
+                .map(|t| {
+                    m.edge
+                        .dist(a2uav_common::planning::geometry::Point::new(t.x, t.y))
+                })
+                .fold(0.0, f64::max);
+            assert!(farthest <= 16.0 * 3.0 + 1e-9, "seed {seed}: {farthest} m");
         }
     }
 
@@ -919,6 +989,7 @@ mod tests {
             tasks: 20,
             delivered: 20,
             sim_wall_ms: 1,
+            geometry: Some(Geometry::Paper),
         };
         let rows = aggregate(&[
             r(1, [10.0, 20.0, 30.0, 40.0, 50.0]),
@@ -930,6 +1001,13 @@ mod tests {
         assert!((rows[0].covered_pct - 30.0).abs() < 1e-9);
         assert!((rows[0].upper_bound_pct - 81.5).abs() < 1e-9);
         assert_eq!((rows[4].seeds, rows[4].covered_seeds), (2, 2));
+        assert_eq!(rows[0].geometry, Some(Geometry::Paper));
+        assert!(to_csv(&rows).lines().nth(1).unwrap().ends_with(",paper"));
+        // Runs that disagree on where their targets were name no geometry.
+        let mut other = r(2, [20.0, 30.0, 40.0, 50.0, 60.0]);
+        other.geometry = Some(Geometry::Reachable);
+        let mixed = aggregate(&[r(1, [10.0, 20.0, 30.0, 40.0, 50.0]), other]);
+        assert_eq!(mixed[0].geometry, None);
         // A seed that covered nothing has no paper metric: left out of it,
         // kept (as 0 %) in the coverage-aware one.
         let mut none = r(3, [0.0; 5]);

@@ -5,7 +5,9 @@ set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 repo=$(cd "$here/.." && pwd)
 target=${CARGO_TARGET_DIR:-$repo/target}
-cargo build --quiet --locked --bins -p a2uav-edge -p a2uav-agent
+# `--workspace`: the feature set of the test build, so CI builds the
+# binaries once (with `-p` it built 24 crates again in another feature set).
+cargo build --quiet --locked --workspace --bins
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for unit in "$here"/systemd/*.service; do

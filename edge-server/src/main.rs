@@ -106,24 +106,22 @@ fn main() -> ExitCode {
             }
         };
     }
-    let result = (|| -> anyhow::Result<()> {
-        match cli.command {
-            Command::Serve {
-                config,
-                settings,
-                mission,
-            } => serve_command(config, settings, mission),
-            Command::Analyze(a) => analyze(a),
-            Command::Q { command } => q_command(command),
-            Command::Plan(a) => plan_command(a),
-            Command::Push(a) => push_command(a),
-            Command::Evaluate(a) => evaluate_command(a),
-            Command::Certs { command } => certs_command(command),
-            Command::Mission { command, socket } => mission_command(command, socket),
-            Command::Report { db, json } => report_command(&db, json),
-            Command::Validate { config, settings } => validate_command(config, settings),
-        }
-    })();
+    let result: anyhow::Result<()> = match cli.command {
+        Command::Serve {
+            config,
+            settings,
+            mission,
+        } => serve_command(config, settings, mission),
+        Command::Analyze(a) => analyze(a),
+        Command::Q { command } => q_command(command),
+        Command::Plan(a) => plan_command(a),
+        Command::Push(a) => push_command(a),
+        Command::Evaluate(a) => evaluate_command(a),
+        Command::Certs { command } => certs_command(command),
+        Command::Mission { command, socket } => mission_command(command, socket),
+        Command::Report { db, json } => report_command(&db, json),
+        Command::Validate { config, settings } => validate_command(config, settings),
+    };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

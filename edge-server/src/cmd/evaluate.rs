@@ -396,7 +396,7 @@ fn figures(
     };
     // And where its targets were (`--geometry`), when the CSV says.
     let title = match rows.first().and_then(|r| r.geometry) {
-        Some(g) => format!("{title}; {} geometry", g.name()),
+        Some(g) => format!("{title} ({} geometry)", g.name()),
         None => title.to_string(),
     };
     if !rows.is_empty() {

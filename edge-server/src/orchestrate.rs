@@ -116,6 +116,14 @@ pub fn missions(
         .iter()
         .map(|u| {
             let sys = system_id(u)?;
+            // An idle UAV's missing hop is σ (it sends nothing); a relay's
+            // or watcher's is a broken plan, not a link to σ.
+            if u.role != Role::Idle && u.next_hop.is_none() {
+                return Err(format!(
+                    "UAV {} has a role but no next hop; `a2uav-edge plan check` lists what is wrong with the plan",
+                    u.id
+                ));
+            }
             let a = assignment_of(f, u, altitude_m);
             Ok((sys, encode(&a, home, (sys, AGENT_COMPONENT))))
         })
@@ -1087,4 +1095,34 @@ pub async fn push_plan(
     let results = ctl.push(all, None).await;
     ctl.stop().await;
     results
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plan_with_an_active_uav_without_a_next_hop_is_not_pushed() {
+        let m = a2uav_common::planning::mission::Mission::random(
+            1,
+            20,
+            3,
+            &["maritime".to_string(), "tools".to_string()],
+        );
+        let q = crate::planner::tests::test_q();
+        let mut f = crate::planner::plan(crate::planner::PlannerKind::Greedy, &m, &q).unwrap();
+        assert!(missions(&f, Home::default(), 10.0).is_ok());
+        let u = f
+            .uavs
+            .iter_mut()
+            .find(|u| u.role != Role::Idle)
+            .expect("the plan covers a target");
+        u.next_hop = None;
+        let id = u.id;
+        let err = missions(&f, Home::default(), 10.0).unwrap_err();
+        assert!(
+            err.starts_with(&format!("UAV {id} has a role but no next hop")),
+            "{err}"
+        );
+    }
 }

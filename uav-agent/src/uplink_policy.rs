@@ -23,7 +23,8 @@
 //! keeps in flight at once are not counted.
 //!
 //! The hopeless rule needs a rate, so it never fires before the hop has
-//! carried something, and it can be switched off (`hopeless_drop = false`)
+//! carried something within the last [`WINDOW_US`] (a rate from before
+//! an idle spell is forgotten, as in the ns-3 senders), and it can be switched off (`hopeless_drop = false`)
 //! to measure what it is worth. It judges this hop only: the hops after
 //! this one are unknown here, so a task may still be late further up; the
 //! rule drops nothing that could arrive on time.

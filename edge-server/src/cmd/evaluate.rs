@@ -85,7 +85,8 @@ pub(crate) struct EvalArgs {
     #[arg(long, default_value_t = 2)]
     pub(crate) folds: usize,
     /// Target placement: `paper` (uniform over the area) or `reachable`
-    /// (within r_com × UAVs/targets of σ, so every target can be covered).
+    /// (within r_com × ⌊UAVs / targets⌋ of σ, at least r_com: each target
+    /// within reach of its whole-UAV share of the fleet).
     #[arg(long, value_enum, default_value = "paper")]
     pub(crate) geometry: a2uav_edge::evaluation::sweeps::Geometry,
     /// Write the sweep's runs as job files into DIR instead of running

@@ -259,7 +259,7 @@ fn alpha_weighs_opts_accuracy_against_its_distance_cost() {
     };
     assert_eq!(covered(0.0).0, 0, "α = 0: accuracy is worth nothing");
     assert_eq!(covered(1e-9).0, 0, "α·fps·Q below η·distance");
-    let (n, accomplished) = covered(0.5);
+    let (n, accomplished) = covered(a2uav_common::planning::mission::defaults::ALPHA);
     assert_eq!(n, 1, "the mission's α covers the target");
     let g = plan(PlannerKind::Greedy, &m, &q).unwrap();
     assert!(

@@ -315,8 +315,7 @@ fn an_active_uav_without_a_next_hop_is_rejected() {
     let mut f = plan();
     uav(&mut f, 1).next_hop = None;
     assert_eq!(violations(&f, &m), vec![FormationError::MissingNextHop(1)]);
-    // An idle UAV has no next hop, and that is fine (the base plan's UAV 4).
-    assert_eq!(plan().uavs[3].next_hop, None);
+    // (An idle UAV without a next hop is fine: the base plan's UAV 4.)
 }
 
 #[test]

@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use a2uav_common::events::emit;
 use a2uav_common::mav::mavlink_link::{Endpoint, Link, SigningKey};
 use a2uav_common::mav::mission_items::{Assignment, encode, scenario_tag};
-use a2uav_common::planning::formation::{Formation, UavPlan};
+use a2uav_common::planning::formation::{Formation, FormationError, UavPlan};
 use a2uav_common::planning::mission::Mission;
 use a2uav_common::planning::qtable::QTable;
 use a2uav_common::planning::vocabulary::{Home, NextHop, Role};
@@ -120,8 +120,8 @@ pub fn missions(
             // or watcher's is a broken plan, not a link to σ.
             if u.role != Role::Idle && u.next_hop.is_none() {
                 return Err(format!(
-                    "UAV {} has a role but no next hop; `a2uav-edge plan check` lists what is wrong with the plan",
-                    u.id
+                    "{}; `a2uav-edge plan check` lists what is wrong with the plan",
+                    FormationError::MissingNextHop(u.id)
                 ));
             }
             let a = assignment_of(f, u, altitude_m);

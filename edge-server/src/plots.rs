@@ -684,14 +684,13 @@ fn draw_sweep<DB: DrawingBackend>(
     let marks = sweep_marks(rows, metric, &planners, &xpos, categorical, (lo, hi));
     for (i, p) in planners.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
-        let mine = |planner: usize| planner == i;
         if categorical {
             chart
                 .draw_series(
                     marks
                         .bars
                         .iter()
-                        .filter(|b| mine(b.planner))
+                        .filter(|b| b.planner == i)
                         .map(|b| Rectangle::new([(b.x0, 0.0), (b.x1, b.top)], color.filled())),
                 )
                 .map_err(|e| err(&e))?;
@@ -702,7 +701,7 @@ fn draw_sweep<DB: DrawingBackend>(
                     marks
                         .whiskers
                         .iter()
-                        .filter(|w| mine(w.planner))
+                        .filter(|w| w.planner == i)
                         .map(|w| (w.x, w.mean)),
                     color.stroke_width(2),
                 ))
@@ -719,7 +718,7 @@ fn draw_sweep<DB: DrawingBackend>(
                 marks
                     .whiskers
                     .iter()
-                    .filter(|w| mine(w.planner))
+                    .filter(|w| w.planner == i)
                     .map(|w| ErrorBar::new_vertical(w.x, w.lo, w.mean, w.hi, style, 6)),
             )
             .map_err(|e| err(&e))?;
@@ -821,21 +820,17 @@ mod tests {
         rows[0].upper_bound_pct = 101.0; // clipped to the axis
         let planners = ["greedy", "stba-m"];
         let xpos = |r: &Row| r.x;
-        let m = sweep_marks(
-            &rows,
-            Metric::CoveredTargets,
-            &planners,
-            &xpos,
-            true,
-            (0.0, 1.0),
-        );
+        let marks = |metric, categorical| {
+            sweep_marks(&rows, metric, &planners, &xpos, categorical, (0.0, 1.0))
+        };
+        let m = marks(Metric::CoveredTargets, true);
         // Three bars: the NaN row has none. Width 0.8 / 2 planners.
         assert_eq!(m.bars.len(), 3);
         let greedy0 = &m.bars[0];
         let stba0 = &m.bars[2];
         assert_eq!((greedy0.planner, stba0.planner), (0, 1));
         assert!((greedy0.x0 - (-0.4 + 0.2 - 0.18)).abs() < 1e-12);
-        assert!((stba0.x0 - (0.2 - 0.18 + 0.0)).abs() < 1e-12 && stba0.x0 > greedy0.x1);
+        assert!((stba0.x0 - (0.2 - 0.18)).abs() < 1e-12 && stba0.x0 > greedy0.x1);
         assert_eq!((greedy0.top, stba0.top), (96.0, 4.0));
         // Whiskers clip: 96 + 8 and 4 − 8.
         assert_eq!((m.whiskers[0].lo, m.whiskers[0].hi), (88.0, 100.0));
@@ -846,26 +841,12 @@ mod tests {
         let t = m.ticks.iter().find(|t| t.planner == 1).unwrap();
         assert_eq!((t.y, t.x0, t.x1), (60.0, stba0.x0, stba0.x1));
         // The coverage-aware metric has no bound ticks and its own values.
-        let all = sweep_marks(
-            &rows,
-            Metric::AllTargets,
-            &planners,
-            &xpos,
-            true,
-            (0.0, 1.0),
-        );
+        let all = marks(Metric::AllTargets, true);
         assert!(all.ticks.is_empty());
         assert_eq!(all.bars[0].top, 48.0);
         assert_eq!((all.whiskers[0].lo, all.whiskers[0].hi), (43.0, 53.0));
         // Lines (numeric x) draw no bars, only points with whiskers.
-        let lines = sweep_marks(
-            &rows,
-            Metric::AllTargets,
-            &planners,
-            &xpos,
-            false,
-            (0.0, 1.0),
-        );
+        let lines = marks(Metric::AllTargets, false);
         assert!(lines.bars.is_empty());
         assert_eq!(lines.whiskers[0].x, 0.0);
     }

@@ -97,8 +97,10 @@ impl Geometry {
 
     /// The geometry a CSV names (`None` for any other text).
     pub fn from_name(s: &str) -> Option<Self> {
-        [Self::Paper, Self::Reachable]
-            .into_iter()
+        use clap::ValueEnum;
+        Self::value_variants()
+            .iter()
+            .copied()
             .find(|g| g.name() == s)
     }
 }
@@ -694,7 +696,8 @@ pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
         Some(h) if h.strip_prefix(HEAD) == Some(",geometry") => true,
         _ => return Err(format!("line 1: expected the header {HEAD:?},geometry")),
     };
-    let (fields, tail_len) = if with_geometry { (17, 14) } else { (16, 13) };
+    // The label's quotes split a line into 2 fields before it and the rest.
+    let tail_len = if with_geometry { 14 } else { 13 };
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let n = i + 2;
@@ -708,7 +711,7 @@ pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
         let head: Vec<&str> = head.split(',').collect();
         let tail: Vec<&str> = tail.split(',').collect();
         if head.len() != 2 || tail.len() != tail_len {
-            return Err(format!("line {n}: expected {fields} fields"));
+            return Err(format!("line {n}: expected {} fields", tail_len + 3));
         }
         let f = |name: &str, v: &str| -> Result<f64, String> {
             v.parse::<f64>()
